@@ -1,0 +1,63 @@
+"""
+Build script of the ament_python package piezo_motor_ros.
+
+The layout (ament index marker, package.xml, config and launch files under
+share/piezo_motor_ros, console scripts in lib/piezo_motor_ros via setup.cfg) is what
+`ros2 run` and `launch_ros` look up; test/test_colcon_layout.py proves it.
+"""
+
+from glob import glob
+import os
+
+from setuptools import Extension
+from setuptools import find_packages
+from setuptools import setup
+
+PACKAGE_NAME = 'piezo_motor_ros'
+
+# The one place that lists executables: `ros2 run piezo_motor_ros <name>` finds each one in
+# lib/piezo_motor_ros, and test/test_colcon_layout.py checks every entry (present, `--help`).
+CONSOLE_SCRIPTS = [
+    'simulate = piezo_motor_ros.simulate:main',
+    'sim_node = piezo_motor_ros.sim_node:main',
+    'controller_node = piezo_motor_ros.controller_node:main',
+    'demo = piezo_motor_ros.demo:main',
+]
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _data_glob(pattern):
+    # Relative paths, as colcon and pip both run setup.py from the package root; sorted so
+    # that builds are reproducible.
+    return sorted(os.path.relpath(p, HERE) for p in glob(os.path.join(HERE, pattern)))
+
+
+setup(
+    name=PACKAGE_NAME,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'test.*']),
+    ext_modules=[
+        Extension(
+            'piezo_motor_ros._stepper',
+            sources=['piezo_motor_ros/_stepper.c'],
+            extra_compile_args=['-O3'],
+        ),
+    ],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
+        ('share/' + PACKAGE_NAME, ['package.xml']),
+        ('share/' + PACKAGE_NAME + '/config', _data_glob('config/*.yaml')),
+        ('share/' + PACKAGE_NAME + '/launch', _data_glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=False,
+    maintainer='piezo_motor_ros maintainers',
+    maintainer_email='maintainers@users.noreply.piezomotorros.example',
+    description='Simulated piezoelectric stick-slip rotary motor for ROS 2 Jazzy.',
+    license='Apache-2.0',
+    python_requires='>=3.11',
+    entry_points={
+        'console_scripts': CONSOLE_SCRIPTS,
+    },
+)
