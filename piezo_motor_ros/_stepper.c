@@ -1,0 +1,549 @@
+/*
+ * Fast integrator of the piezo stick-slip motor (paper eqs. 2 and 6).
+ *
+ * One call advances the model over a batch of piecewise-linear drive segments and records the state
+ * at the requested sample times.  Only the Python C API and the buffer protocol are used, so the
+ * module builds with nothing but a C compiler and the Python headers (pip here, colcon on Jazzy).
+ *
+ * The scheme (see ../../shared/notes/numerics.md and README "Fast integrator"):
+ *   - the stator is propagated exactly as a damped linear oscillator under a drive torque that is
+ *     linear in time over the step and a friction torque M held constant over the step;
+ *   - the rotor is propagated exactly under the same constant M and the load torque;
+ *   - the LuGre bristle is advanced over space (exact for a monotone relative displacement x at
+ *     constant g), and M = sigma0 (z0 + z1)/2 + sigma1 (z1 - z0)/h + B x/h is solved implicitly:
+ *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket);
+ *   - step sizes come from a ladder of precomputed propagators: fine steps where the bristle moves
+ *     (velocity reversals), coarse steps in deep slip, long steps while stuck and the stator is quiet;
+ *   - a step across which the relative velocity reverses is shortened to end near the reversal;
+ *   - the step grid hits every segment boundary and every sample time exactly.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+#include <string.h>
+
+#define NLEVEL_MAX 40
+#define NPARAM 13
+
+typedef struct {
+    double h, e11, e12, e21, e22;
+} Prop;
+
+typedef struct {
+    /* physical parameters */
+    double k, c, ip, is, ts, tc, s0, s1, b, vs, alpha, delta;
+    int s1_vel;
+    /* derived */
+    double zw, wd, w0sq, gmax, gmin;
+    /* stepping controls */
+    double h_max, h_min, h_stick, eta;
+    int nlevel;
+    Prop lv[NLEVEL_MAX];
+    Prop stick;
+} Model;
+
+typedef struct {
+    double steps, newton, rejected, reversals, stuck_ramp_time, ramp_time;
+} Stats;
+
+static void prop_make(Prop *p, double h, const Model *m)
+{
+    double e = exp(-m->zw * h), cs = cos(m->wd * h), sn = sin(m->wd * h);
+    p->h = h;
+    p->e11 = e * (cs + m->zw / m->wd * sn);
+    p->e12 = e * sn / m->wd;
+    p->e21 = -e * (m->w0sq / m->wd) * sn;
+    p->e22 = e * (cs - m->zw / m->wd * sn);
+}
+
+static inline double stribeck_g(const Model *m, double v, double *dgdv)
+{
+    double r = fabs(v / m->vs);
+    double s = m->alpha == 2.0 ? r * r : pow(r, m->alpha);
+    /* exp(-40) is below double resolution relative to tc */
+    if (s > 40.0) {
+        *dgdv = 0.0;
+        return m->tc / m->s0;
+    }
+    double e = exp(-s);
+    double dsdv = r > 0.0 ? m->alpha * s / v : 0.0;
+    *dgdv = -(m->ts - m->tc) * e * dsdv / m->s0;
+    return (m->tc + (m->ts - m->tc) * e) / m->s0;
+}
+
+static inline double g_of(const Model *m, double v)
+{
+    double d;
+    return stribeck_g(m, v, &d);
+}
+
+static inline double sigma1_eff(const Model *m, double v)
+{
+    if (!m->s1_vel) {
+        return m->s1;
+    }
+    double r = v / m->vs;
+    double s = r * r;
+    return s > 40.0 ? 0.0 : m->s1 * exp(-s);
+}
+
+/*
+ * Bristle advanced over the relative displacement x at constant g; returns z1 and its partial
+ * derivatives with respect to x and g.
+ */
+static inline double bristle_z1(double z0, double x, double g, double *dzdx, double *dzdg)
+{
+    if (x == 0.0) {
+        *dzdx = 1.0;
+        *dzdg = 0.0;
+        return z0;
+    }
+    double sg = x > 0.0 ? 1.0 : -1.0;
+    double ax = fabs(x);
+    double e = exp(-ax / g);
+    *dzdx = (1.0 - sg * z0 / g) * e;
+    *dzdg = sg * (1.0 - e) + (z0 - sg * g) * e * ax / (g * g);
+    return sg * g + (z0 - sg * g) * e;
+}
+
+typedef struct {
+    double thp, wp, ths, ws, z, m, x;
+    int iters;
+} StepOut;
+
+/*
+ * One step of length h from state y, drive voltage vt at the step start with slope dv [V/s].
+ * Returns 0 on success, -1 if the nonlinear solve did not produce a finite root.
+ */
+static int take_step(const Model *m, const Prop *p, const double *y, double vt, double dv,
+                     double load, double m_guess, StepOut *o)
+{
+    double h = p->h;
+    double thp0 = y[0], wp0 = y[1], ths0 = y[2], ws0 = y[3], z0 = y[4];
+    double q = m->delta * dv / m->k;
+    double pf = (m->delta * vt - m->c * q) / m->k;
+    double thp_free = pf * (1.0 - p->e11) + q * h + p->e11 * thp0 + p->e12 * (wp0 - q);
+    double wp_free = q + p->e21 * (thp0 - pf) + p->e22 * (wp0 - q);
+    double h2i = h * h / (2.0 * m->is);
+    double x0 = thp_free - thp0 - ws0 * h + load * h2i;
+    double cc = (1.0 - p->e11) / m->k + h2i;
+    double lin = 1.0 + m->b * cc / h;
+    double zmax = fabs(z0) > m->gmax ? fabs(z0) : m->gmax;
+    double s1max = m->s1;
+    double zb = m->s0 * zmax + 2.0 * s1max * zmax / h;
+    double lo = (m->b * x0 / h - zb) / lin, hi = (m->b * x0 / h + zb) / lin;
+    /*
+     * z1(x) has a kink at x = 0, where Newton would oscillate: decide the sign of x at the root
+     * first (F is increasing in M and x = 0 at M = x0/cc), then iterate on the smooth side only.
+     */
+    double m_at0 = x0 / cc;
+    if (m_at0 > lo && m_at0 < hi) {
+        double f0 = m_at0 * lin - m->b * x0 / h - m->s0 * z0;
+        if (f0 > 0.0) {
+            hi = m_at0;
+        } else {
+            lo = m_at0;
+        }
+    }
+    /* start from the last step's torque, moved just inside the bracket when it lies outside */
+    double mm = m_guess;
+    if (!(mm > lo)) {
+        mm = lo + 1e-9 * (hi - lo);
+    } else if (!(mm < hi)) {
+        mm = hi - 1e-9 * (hi - lo);
+    }
+    /* far below any torque that matters: T_s ~ 1e-4 N m, so this is ~1e-12 relative */
+    double tol = 1e-12 * (m->ts + fabs(load)) + 1e-15 * fabs(mm);
+    int it;
+    double x = 0.0, z1 = z0;
+    for (it = 0; it < 100; it++) {
+        x = x0 - cc * mm;
+        double v = x / h;
+        double dgdv, dzdx, dzdg;
+        double g = stribeck_g(m, v, &dgdv);
+        double s1 = sigma1_eff(m, v);
+        z1 = bristle_z1(z0, x, g, &dzdx, &dzdg);
+        double zz = m->s0 * 0.5 * (z0 + z1) + s1 * (z1 - z0) / h;
+        double f = mm * lin - m->b * x0 / h - zz;
+        if (f > 0.0) {
+            hi = mm;
+        } else {
+            lo = mm;
+        }
+        double dz = dzdx + dzdg * dgdv / h;
+        double fp = lin + cc * (0.5 * m->s0 + s1 / h) * dz;
+        double mn = fp > 0.0 ? mm - f / fp : 0.5 * (lo + hi);
+        /* converged first: the last Newton correction may land a hair outside the bracket */
+        int done = fabs(mn - mm) <= tol || hi - lo <= tol;
+        if (!done && !(mn > lo && mn < hi)) {
+            mn = 0.5 * (lo + hi);
+        }
+        if (done) {
+            mm = mn;
+            x = x0 - cc * mm;
+            z1 = bristle_z1(z0, x, g_of(m, x / h), &dzdx, &dzdg);
+            break;
+        }
+        mm = mn;
+    }
+    o->iters = it + 1;
+    o->m = mm;
+    o->x = x;
+    o->z = z1;
+    o->thp = thp_free - mm * (1.0 - p->e11) / m->k;
+    o->wp = wp_free + mm * p->e21 / m->k;
+    o->ths = ths0 + ws0 * h + (mm - load) * h2i;
+    o->ws = ws0 + (mm - load) * h / m->is;
+    if (!(isfinite(o->thp) && isfinite(o->wp) && isfinite(o->ths) && isfinite(o->ws) &&
+          isfinite(o->z) && isfinite(mm))) {
+        return -1;
+    }
+    return 0;
+}
+
+/* Stator oscillation velocity amplitude about its quasi-static path. */
+static inline double stator_ringing(const Model *m, const double *y, double vt, double dv,
+                                    double mf)
+{
+    double q = m->delta * dv / m->k;
+    double eq = (m->delta * vt - m->c * q - mf) / m->k;
+    double u = y[0] - eq, du = y[1] - q;
+    return sqrt(du * du + m->w0sq * u * u);
+}
+
+static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, Py_ssize_t n)
+{
+    int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, b, flags) < 0) {
+        return -1;
+    }
+    if (b->itemsize != 8 || (b->format && strcmp(b->format, "d") != 0)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a contiguous float64 buffer", name);
+        PyBuffer_Release(b);
+        return -1;
+    }
+    if (n >= 0 && b->len / 8 != n) {
+        PyErr_Format(PyExc_ValueError, "%s must hold %zd values, got %zd", name, n, b->len / 8);
+        PyBuffer_Release(b);
+        return -1;
+    }
+    return 0;
+}
+
+static int model_init(Model *m, const double *pr, double h_max, double h_min, double h_stick,
+                      double eta)
+{
+    m->k = pr[0];
+    m->c = pr[1];
+    m->ip = pr[2];
+    m->is = pr[3];
+    m->ts = pr[4];
+    m->tc = pr[5];
+    m->s0 = pr[6];
+    m->s1 = pr[7];
+    m->b = pr[8];
+    m->vs = pr[9];
+    m->alpha = pr[10];
+    m->delta = pr[11];
+    m->s1_vel = pr[12] != 0.0;
+    m->w0sq = m->k / m->ip;
+    m->zw = m->c / (2.0 * m->ip);
+    if (m->zw * m->zw >= m->w0sq) {
+        PyErr_SetString(PyExc_ValueError,
+                        "stator must be underdamped: c_theta < 2*sqrt(k_theta*i_stator)");
+        return -1;
+    }
+    m->wd = sqrt(m->w0sq - m->zw * m->zw);
+    m->gmax = (m->ts > m->tc ? m->ts : m->tc) / m->s0;
+    m->gmin = (m->ts < m->tc ? m->ts : m->tc) / m->s0;
+    if (!(h_max > 0.0 && h_min > 0.0 && h_min <= h_max && h_stick >= h_max && eta > 0.0)) {
+        PyErr_SetString(PyExc_ValueError,
+                        "step controls must satisfy 0 < h_min <= h_max <= h_stick, eta > 0");
+        return -1;
+    }
+    m->h_max = h_max;
+    m->h_min = h_min;
+    m->h_stick = h_stick;
+    m->eta = eta;
+    int n = 0;
+    double h = h_max;
+    while (n < NLEVEL_MAX && h >= h_min * (1.0 - 1e-12)) {
+        prop_make(&m->lv[n], h, m);
+        n++;
+        h *= 0.5;
+    }
+    m->nlevel = n;
+    prop_make(&m->stick, h_stick, m);
+    return 0;
+}
+
+/*
+ * integrate(params, state, segments, sample_times, out, load_torque, h_max, h_min, h_stick, eta)
+ *   params: 13 floats (see fast.py), state: writable float64[5] (updated on success),
+ *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
+ *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
+ * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
+ *          last_friction_torque).
+ */
+static PyObject *integrate(PyObject *self, PyObject *args)
+{
+    PyObject *po, *so, *sego, *sto, *outo;
+    double load, h_max, h_min, h_stick, eta, m_prev, h_prev;
+    if (!PyArg_ParseTuple(args, "OOOOOddddddd", &po, &so, &sego, &sto, &outo, &load, &h_max,
+                          &h_min, &h_stick, &eta, &m_prev, &h_prev)) {
+        return NULL;
+    }
+    Py_buffer pb, sb, gb, tb, ob;
+    if (get_buf(po, &pb, 0, "params", NPARAM) < 0) {
+        return NULL;
+    }
+    Model m;
+    int bad = model_init(&m, (const double *)pb.buf, h_max, h_min, h_stick, eta);
+    PyBuffer_Release(&pb);
+    if (bad) {
+        return NULL;
+    }
+    if (get_buf(so, &sb, 1, "state", 5) < 0) {
+        return NULL;
+    }
+    if (get_buf(sego, &gb, 0, "segments", -1) < 0) {
+        PyBuffer_Release(&sb);
+        return NULL;
+    }
+    if (get_buf(sto, &tb, 0, "sample_times", -1) < 0) {
+        PyBuffer_Release(&sb);
+        PyBuffer_Release(&gb);
+        return NULL;
+    }
+    Py_ssize_t nseg = gb.len / 32, ns = tb.len / 8;
+    if (get_buf(outo, &ob, 1, "out", ns * 7) < 0) {
+        PyBuffer_Release(&sb);
+        PyBuffer_Release(&gb);
+        PyBuffer_Release(&tb);
+        return NULL;
+    }
+    const double *seg = (const double *)gb.buf, *st = (const double *)tb.buf;
+    double *out = (double *)ob.buf;
+    double y[5];
+    memcpy(y, sb.buf, sizeof(y));
+    Stats s = {0, 0, 0, 0, 0, 0};
+    int err = 0;
+    Py_ssize_t j = 0;
+    double mf = m_prev;
+    double h_next = h_prev > 0.0 ? h_prev : m.h_min;
+    if (h_next > m.h_max) {
+        h_next = m.h_max;
+    }
+    Prop pcur;
+    pcur.h = -1.0;
+    /* displacement allowed to run backwards inside one step, relative to g */
+    const double eps_rev = 0.05 * m.eta;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < nseg && !err; i++) {
+        double t0 = seg[4 * i], t1 = seg[4 * i + 1], v0 = seg[4 * i + 2], v1 = seg[4 * i + 3];
+        double dur = t1 - t0;
+        double dv = dur > 0.0 ? (v1 - v0) / dur : 0.0;
+        double t = t0;
+        int ramp = dur > 0.0 && v1 != v0;
+        while (t1 - t > 1e-15 * fabs(t1) && !err) {
+            double vt = v0 + dv * (t - t0);
+            double va = y[1] - y[3];
+            /* long steps only while stuck with a quiet stator: nothing there needs resolving */
+            int quiet = fabs(y[4]) < 0.5 * m.gmin &&
+                        stator_ringing(&m, y, vt, dv, mf) * m.h_stick < 0.05 * m.gmin &&
+                        fabs(va) * m.h_stick < 0.05 * m.gmin;
+            double h = quiet ? m.h_stick : h_next;
+            double tend = t1;
+            if (j < ns && st[j] < tend) {
+                tend = st[j];
+            }
+            int hits_end = 0;
+            if (tend - t <= h * (1.0 + 1e-9)) {
+                h = tend - t;
+                hits_end = 1;
+            }
+            StepOut o;
+            double dzs = 0.0, ab = 0.0, vb = 0.0;
+            int crossed = 0;
+            for (int tries = 0;; tries++) {
+                const Prop *pp;
+                if (h == m.lv[0].h) {
+                    pp = &m.lv[0];
+                } else if (h == m.stick.h) {
+                    pp = &m.stick;
+                } else {
+                    if (h != pcur.h) {
+                        prop_make(&pcur, h, &m);
+                    }
+                    pp = &pcur;
+                }
+                if (take_step(&m, pp, y, vt, dv, load, mf, &o) < 0) {
+                    err = 1;
+                    break;
+                }
+                s.newton += o.iters;
+                double mm = o.m;
+                double aa = (m.delta * vt - m.c * y[1] - m.k * y[0] - mm) / m.ip -
+                            (mm - load) / m.is;
+                vb = o.wp - o.ws;
+                ab = (m.delta * (vt + dv * h) - m.c * o.wp - m.k * o.thp - mm) / m.ip -
+                     (mm - load) / m.is;
+                /* relative velocity inside the step: cubic Hermite through both ends */
+                double sref = va != 0.0 ? va : vb;
+                double fc = 1.0, vopp = 0.0;
+                crossed = 0;
+                for (int q = 1; q <= 4; q++) {
+                    double u = 0.25 * q;
+                    double u2 = u * u, u3 = u2 * u;
+                    double vq = (2 * u3 - 3 * u2 + 1) * va + (u3 - 2 * u2 + u) * h * aa +
+                                (-2 * u3 + 3 * u2) * vb + (u3 - u2) * h * ab;
+                    if (q == 4) {
+                        vq = vb;
+                    }
+                    if (vq * sref < 0.0) {
+                        if (!crossed) {
+                            crossed = 1;
+                            /* bisect the first crossing inside (u - 1/4, u] */
+                            double lo = u - 0.25, hi = u;
+                            for (int it = 0; it < 12; it++) {
+                                double c = 0.5 * (lo + hi), c2 = c * c, c3 = c2 * c;
+                                double vc = (2 * c3 - 3 * c2 + 1) * va +
+                                            (c3 - 2 * c2 + c) * h * aa +
+                                            (-2 * c3 + 3 * c2) * vb + (c3 - c2) * h * ab;
+                                if (vc * sref < 0.0) {
+                                    hi = c;
+                                } else {
+                                    lo = c;
+                                }
+                            }
+                            fc = hi;
+                        }
+                        if (fabs(vq) > vopp) {
+                            vopp = fabs(vq);
+                        }
+                    }
+                }
+                int relevant = fabs(y[4]) > 0.5 * m.gmin || fabs(o.z) > 0.5 * m.gmin;
+                dzs = fabs(o.z - y[4]);
+                if (tries > 60 || h <= m.h_min * (1.0 + 1e-9)) {
+                    break;
+                }
+                if (crossed && relevant && 0.5 * vopp * (1.0 - fc) * h > eps_rev * m.gmin) {
+                    /* land on the reversal instead of stepping over it */
+                    h = fc * h;
+                } else if (dzs > m.eta * m.gmin) {
+                    double f = 0.8 * sqrt(m.eta * m.gmin / dzs);
+                    h *= f < 0.1 ? 0.1 : f;
+                } else {
+                    break;
+                }
+                if (h < m.h_min) {
+                    h = m.h_min;
+                }
+                hits_end = 0;
+                s.rejected += 1;
+            }
+            if (err) {
+                break;
+            }
+            y[0] = o.thp;
+            y[1] = o.wp;
+            y[2] = o.ths;
+            y[3] = o.ws;
+            y[4] = o.z;
+            mf = o.m;
+            s.steps += 1;
+            if (crossed) {
+                s.reversals += 1;
+            }
+            if (ramp) {
+                s.ramp_time += h;
+                if (fabs(o.x) < 0.5 * m.vs * h) {
+                    s.stuck_ramp_time += h;
+                }
+            }
+            if (!quiet) {
+                /* next step: keep the bristle change near eta*g, and land on a coming reversal */
+                double f = dzs > 0.0 ? 0.8 * sqrt(m.eta * m.gmin / dzs) : 2.0;
+                if (f > 2.0) {
+                    f = 2.0;
+                }
+                double base = hits_end && h < h_next ? h_next : h;
+                double hn = base * f;
+                if (fabs(o.z) > 0.5 * m.gmin && vb * ab < 0.0) {
+                    double tz = fabs(vb / ab);
+                    if (hn > tz) {
+                        hn = tz;
+                    }
+                }
+                h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
+            }
+            t = hits_end ? tend : t + h;
+            while (j < ns && st[j] <= t + 1e-15 * fabs(t)) {
+                double *r = out + 7 * j;
+                r[0] = t >= t1 ? v1 : v0 + dv * (t - t0);
+                r[1] = y[0];
+                r[2] = y[1];
+                r[3] = y[2];
+                r[4] = y[3];
+                r[5] = y[4];
+                r[6] = mf;
+                j++;
+            }
+        }
+        if (dur <= 0.0) {
+            /* a jump: record samples that sit exactly on it with the voltage before the jump */
+            while (j < ns && st[j] <= t1 + 1e-15 * fabs(t1)) {
+                double *r = out + 7 * j;
+                r[0] = v0;
+                r[1] = y[0];
+                r[2] = y[1];
+                r[3] = y[2];
+                r[4] = y[3];
+                r[5] = y[4];
+                r[6] = mf;
+                j++;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    PyBuffer_Release(&gb);
+    PyBuffer_Release(&tb);
+    if (err) {
+        PyBuffer_Release(&sb);
+        PyBuffer_Release(&ob);
+        PyErr_SetString(PyExc_FloatingPointError,
+                        "fast integrator produced a non-finite state; state left unchanged");
+        return NULL;
+    }
+    if (j != ns) {
+        PyBuffer_Release(&sb);
+        PyBuffer_Release(&ob);
+        PyErr_Format(PyExc_ValueError,
+                     "sample_times must be ascending and inside the segments' span "
+                     "(%zd of %zd recorded)", j, ns);
+        return NULL;
+    }
+    memcpy(sb.buf, y, sizeof(y));
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&ob);
+    return Py_BuildValue("(dddddddd)", s.steps, s.newton, s.rejected, s.reversals,
+                         s.stuck_ramp_time, s.ramp_time, mf, h_next);
+}
+
+static PyMethodDef methods[] = {
+    {"integrate", integrate, METH_VARARGS,
+     "Advance the motor model over drive segments; see piezo_motor_ros.fast."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef moddef = {
+    PyModuleDef_HEAD_INIT, "_stepper", "Compiled core of the fast motor integrator.", -1, methods,
+};
+
+PyMODINIT_FUNC PyInit__stepper(void)
+{
+    return PyModule_Create(&moddef);
+}
