@@ -1,0 +1,133 @@
+"""
+Fast integrator of the motor model, for real-time use.
+
+The stepping runs in the compiled core :mod:`piezo_motor_ros._stepper`, called once per batch
+of drive segments (thousands of steps), never once per step. The scheme:
+
+* the stator is propagated exactly as a damped linear oscillator under a drive torque that is
+  linear over the step and a friction torque held constant over the step; the rotor is
+  propagated exactly under the same torque and the load;
+* the LuGre bristle is advanced over the step's relative displacement x ("integration over
+  space", exact for monotone x), and the friction torque
+  ``M = sigma0 (z0 + z1) / 2 + sigma1 (z1 - z0) / h + B x / h`` is solved implicitly: x is
+  affine in M, which leaves one monotone scalar equation (Newton inside a bisection bracket,
+  split at the kink x = 0);
+* step sizes adapt: the bristle may change by at most ``eta`` times g per step, a step over
+  which the relative velocity reverses (tested on a cubic Hermite interpolant of it) is
+  shortened to land on the reversal, deep slip runs at ``max_step`` and a stuck rotor under a
+  quiet stator at ``stick_step``;
+* the step grid hits every drive breakpoint and every sample time exactly.
+"""
+
+import time
+
+import numpy as np
+
+from piezo_motor_ros import _stepper
+from piezo_motor_ros.integration import check_inputs, IntegrationResult
+
+#: Largest step in slip or ringing [s]; a quarter of the stator's 17 µs period is the bound
+#: beyond which two reversals could hide inside one step.
+DEFAULT_MAX_STEP = 2e-6
+#: Smallest step [s], reached only inside velocity reversals.
+DEFAULT_MIN_STEP = 1e-9
+#: Step while stuck with a quiet stator [s].
+DEFAULT_STICK_STEP = 1e-5
+#: Largest change of the bristle deflection per step, as a fraction of T_c / sigma0.
+DEFAULT_ETA = 0.2
+
+
+def pack_params(params):
+    """
+    Pack model parameters in the order the compiled core expects.
+
+    Parameters
+    ----------
+    params : MotorParams
+        Validated model parameters.
+
+    Returns
+    -------
+    numpy.ndarray
+        13 float64 values.
+
+    """
+    p = params
+    return np.array([
+        p.k_theta, p.c_theta, p.i_stator, p.i_rotor, p.t_static, p.t_coulomb, p.sigma0,
+        p.sigma1, p.viscous, p.stribeck_velocity, p.stribeck_exponent, p.delta,
+        1.0 if p.sigma1_velocity_dependent else 0.0], dtype=np.float64)
+
+
+def integrate(params, state, segments, sample_times, load_torque=0.0, *,
+              max_step=DEFAULT_MAX_STEP, min_step=DEFAULT_MIN_STEP,
+              stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, hint=None):
+    """
+    Integrate the motor over drive segments with the compiled fast scheme.
+
+    Parameters
+    ----------
+    params : MotorParams
+        Model parameters.
+    state : array_like
+        Initial state ``[theta_p, omega_p, theta_s, omega_s, z]`` (rad, rad/s, rad, rad/s,
+        rad).
+    segments : array_like
+        Drive voltage, shape (n, 4), rows ``[t_start, t_end, v_start, v_end]`` [s, s, V, V].
+    sample_times : array_like
+        Non-decreasing times [s] within the segments' span at which to record the state.
+    load_torque : float
+        Load on the rotor [N·m], positive opposes forward motion.
+    max_step, min_step, stick_step : float
+        Step-size bounds [s], see the module notes; ``min_step <= max_step <= stick_step``.
+    eta : float
+        Largest bristle change per step relative to T_c / sigma0 (> 0).
+    hint : dict, optional
+        ``stats`` of the previous batch of the same run; carries the friction torque and the
+        step size across batch boundaries so that a run split into batches steps alike.
+
+    Returns
+    -------
+    IntegrationResult
+        Final state, samples (columns of :data:`integration.SAMPLE_COLUMNS`) and ``stats``
+        (``steps``, ``newton_iterations``, ``rejected_steps``, ``reversals``,
+        ``stuck_ramp_time`` and ``ramp_time`` [s], ``friction_torque`` [N·m] and ``next_step``
+        [s] at the end, ``wall_time`` [s], ``backend``).
+
+    Raises
+    ------
+    ValueError
+        For malformed inputs or step controls.
+    FloatingPointError
+        If the state became non-finite (the input state is left untouched).
+
+    """
+    state, segments, sample_times, load_torque = check_inputs(
+        state, segments, sample_times, load_torque)
+    start = time.perf_counter()
+    samples = np.empty((sample_times.size, 7), dtype=np.float64)
+    y = state.copy()
+    if segments.shape[0] == 0:
+        return IntegrationResult(y, samples, {'backend': 'fast', 'steps': 0.0,
+                                              'wall_time': 0.0})
+    # samples at the very start carry the initial state; the core records the rest
+    n0 = int(np.searchsorted(sample_times, segments[0, 0], side='right'))
+    if n0:
+        samples[:n0, 0] = segments[0, 2]
+        samples[:n0, 1:6] = y
+        samples[:n0, 6] = hint.get('friction_torque', 0.0) if hint else 0.0
+    rest = np.ascontiguousarray(sample_times[n0:])
+    out = np.empty((rest.size, 7), dtype=np.float64)
+    m_prev = float(hint.get('friction_torque', 0.0)) if hint else 0.0
+    h_prev = float(hint.get('next_step', 0.0)) if hint else 0.0
+    counters = _stepper.integrate(
+        pack_params(params), y, np.ascontiguousarray(segments).reshape(-1), rest, out,
+        load_torque, float(max_step), float(min_step), float(stick_step), float(eta),
+        m_prev, h_prev)
+    samples[n0:] = out
+    names = ('steps', 'newton_iterations', 'rejected_steps', 'reversals', 'stuck_ramp_time',
+             'ramp_time', 'friction_torque', 'next_step')
+    stats = dict(zip(names, counters))
+    stats['wall_time'] = time.perf_counter() - start
+    stats['backend'] = 'fast'
+    return IntegrationResult(y, samples, stats)

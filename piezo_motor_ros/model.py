@@ -1,0 +1,286 @@
+"""
+The motor as one object: parameters, drive, load, state and an integrator backend.
+
+:class:`MotorModel` is what the ROS node, the ``simulate`` command and the analysis tools
+drive. It owns a :class:`~piezo_motor_ros.drive.Drive` and advances the physics in batches,
+each batch one call into the backend, returning a :class:`Trajectory` of samples.
+"""
+
+import copy
+import dataclasses
+import math
+
+import numpy as np
+
+from piezo_motor_ros import fast, reference, regime
+from piezo_motor_ros.drive import Drive
+from piezo_motor_ros.integration import (COL_FRICTION, COL_OMEGA_P, COL_OMEGA_S, COL_THETA_P,
+                                         COL_THETA_S, COL_VOLTAGE, COL_Z, IntegrationResult)
+from piezo_motor_ros.params import default_params, MotorParams, ParameterError
+
+INTEGRATORS = ('fast', 'reference')
+
+#: Default slew rate of DC moves [V/s]: at 1e4 V/s the stator moves at ~0.011 rad/s, far below
+#: the Stribeck velocity, so the rotor sticks and follows (a jump would be a slip event).
+DEFAULT_SLEW_RATE = 1e4
+
+#: Default upper bound of the drive frequency [Hz], a third of the stator resonance (59 kHz).
+DEFAULT_MAX_FREQUENCY = 20000.0
+
+
+@dataclasses.dataclass
+class Trajectory:
+    """
+    Samples of one advance of the model.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Sample times [s].
+    voltage : numpy.ndarray
+        Drive voltage [V] (before a jump that happens exactly at the sample).
+    theta_stator, omega_stator : numpy.ndarray
+        Stator angle [rad] and velocity [rad/s].
+    theta_rotor, omega_rotor : numpy.ndarray
+        Rotor (joint) angle [rad] and velocity [rad/s].
+    z : numpy.ndarray
+        Bristle deflection [rad].
+    friction_torque : numpy.ndarray
+        Friction torque on the rotor [N·m] (mean over the integrator step ending there).
+    t_start, t_end : float
+        The span advanced [s].
+    stuck_ramp_time, ramp_time : float
+        Time [s] with the rotor stuck during voltage ramps, and total ramp time (fast backend;
+        NaN when the backend does not count them).
+    stats : dict
+        Backend counters.
+
+    """
+
+    t: np.ndarray
+    voltage: np.ndarray
+    theta_stator: np.ndarray
+    omega_stator: np.ndarray
+    theta_rotor: np.ndarray
+    omega_rotor: np.ndarray
+    z: np.ndarray
+    friction_torque: np.ndarray
+    t_start: float
+    t_end: float
+    stuck_ramp_time: float
+    ramp_time: float
+    stats: dict
+
+    @property
+    def regime(self):
+        """``'stick-slip'``, ``'slip-slip'`` or ``'idle'`` over this span."""
+        return regime.classify(self.stuck_ramp_time, self.ramp_time)
+
+
+class MotorModel:
+    """
+    The piezo stick-slip rotary motor, advanced in batches.
+
+    Parameters
+    ----------
+    params : MotorParams, optional
+        Model parameters (default: ``config/motor.yaml``, the paper's Table 2).
+    integrator : str
+        ``'fast'`` (compiled, real time) or ``'reference'`` (scipy, for validation).
+    slew_rate : float
+        Ramp rate of DC moves and of returns to 0 V [V/s].
+    max_frequency : float
+        Largest accepted drive frequency [Hz].
+    max_step : float
+        Largest step of the fast integrator in slip [s].
+
+    """
+
+    def __init__(self, params=None, integrator='fast', slew_rate=DEFAULT_SLEW_RATE,
+                 max_frequency=DEFAULT_MAX_FREQUENCY, max_step=fast.DEFAULT_MAX_STEP):
+        if integrator not in INTEGRATORS:
+            raise ValueError(f'integrator = {integrator!r}: must be one of {INTEGRATORS}')
+        self._params = default_params() if params is None else params
+        if not isinstance(self._params, MotorParams):
+            raise TypeError('params must be a MotorParams')
+        self._integrator = integrator
+        self.max_step = max_step
+        self._drive = Drive(slew_rate=slew_rate, max_voltage=self._params.max_voltage,
+                            max_frequency=max_frequency)
+        self._state = np.zeros(5)
+        self._load = 0.0
+        self._enabled = True
+        self._hint = None
+
+    # ---------------------------------------------------------------- properties
+    @property
+    def params(self):
+        """The model parameters (:class:`MotorParams`)."""
+        return self._params
+
+    @params.setter
+    def params(self, params):
+        if not isinstance(params, MotorParams):
+            raise TypeError('params must be a MotorParams')
+        active = self._drive.active
+        if active is not None and active.amplitude > params.max_voltage:
+            raise ParameterError('max_voltage', params.max_voltage,
+                                 f'>= the active drive amplitude {active.amplitude:g} V')
+        self._params = params
+        self._drive.max_voltage = params.max_voltage
+
+    @property
+    def integrator(self):
+        """The backend name, ``'fast'`` or ``'reference'``."""
+        return self._integrator
+
+    @property
+    def max_step(self):
+        """Largest fast-integrator step [s]."""
+        return self._max_step
+
+    @max_step.setter
+    def max_step(self, value):
+        value = float(value)
+        if not (math.isfinite(value) and fast.DEFAULT_MIN_STEP <= value
+                <= fast.DEFAULT_STICK_STEP):
+            raise ParameterError('max_step', value, f'>= {fast.DEFAULT_MIN_STEP:g} s and <= '
+                                 f'{fast.DEFAULT_STICK_STEP:g} s')
+        self._max_step = value
+
+    @property
+    def drive(self):
+        """The :class:`~piezo_motor_ros.drive.Drive` generating the voltage."""
+        return self._drive
+
+    @property
+    def time(self):
+        """Simulated time [s] the model has been advanced to."""
+        return self._drive.time
+
+    @property
+    def state(self):
+        """Copy of the state ``[theta_p, omega_p, theta_s, omega_s, z]``."""
+        return self._state.copy()
+
+    @property
+    def load_torque(self):
+        """Load torque on the rotor [N·m], positive opposes forward motion."""
+        return self._load
+
+    @load_torque.setter
+    def load_torque(self, value):
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError('load_torque', value, 'a finite number in N·m') from None
+        if not math.isfinite(value):
+            raise ParameterError('load_torque', value, 'a finite number in N·m')
+        self._load = value
+
+    @property
+    def enabled(self):
+        """Output stage on; when switched off the voltage ramps to 0 V and stays there."""
+        return self._enabled
+
+    @enabled.setter
+    def enabled(self, on):
+        on = bool(on)
+        if self._enabled and not on:
+            self._drive.abort()
+        self._enabled = on
+
+    # ---------------------------------------------------------------- commands
+    def command(self, cmd):
+        """
+        Validate and apply a drive command (at the end of a running sawtooth period).
+
+        Parameters
+        ----------
+        cmd : DriveCommand
+            The new drive setting.
+
+        Returns
+        -------
+        DriveCommand
+            The normalised command.
+
+        Raises
+        ------
+        DriveError
+            If the command is invalid (the drive is unchanged).
+        RuntimeError
+            If the output is disabled.
+
+        """
+        if not self._enabled:
+            raise RuntimeError('drive output is disabled: enable it before commanding')
+        return self._drive.set_command(cmd)
+
+    def stop(self):
+        """Stop at once: ramp to 0 V from the present voltage, forgetting the commands."""
+        self._drive.abort()
+
+    def reset(self):
+        """Bring the motor to rest at angle 0 and the drive to idle; time goes on."""
+        self._state[:] = 0.0
+        self._drive.reset(self._drive.time)
+        self._hint = None
+
+    # ---------------------------------------------------------------- stepping
+    def advance(self, t_end, sample_times=None):
+        """
+        Advance the model to ``t_end`` and sample it.
+
+        Parameters
+        ----------
+        t_end : float
+            Simulated time to reach [s], >= :attr:`time`.
+        sample_times : array_like, optional
+            Non-decreasing sample times in [time, t_end] [s]; default: only ``t_end``.
+
+        Returns
+        -------
+        Trajectory
+            The samples. On an integrator error the model is left unchanged.
+
+        """
+        t_start = self._drive.time
+        t_end = float(t_end)
+        if not math.isfinite(t_end) or t_end < t_start:
+            raise ValueError(f't_end = {t_end!r} s must be finite and >= the model time '
+                             f'{t_start!r} s')
+        times = np.array([t_end] if sample_times is None else sample_times, dtype=np.float64)
+        # the drive clock moves with the segments: keep a copy to roll back on failure
+        drive_before = copy.deepcopy(self._drive)
+        segments = self._drive.segments_until(t_end)
+        try:
+            result = self._integrate(segments, times)
+        except Exception:
+            self._drive = drive_before
+            raise
+        self._state = result.state
+        s = result.samples
+        stuck = result.stats.get('stuck_ramp_time', math.nan)
+        ramp = result.stats.get('ramp_time', math.nan)
+        return Trajectory(times, s[:, COL_VOLTAGE], s[:, COL_THETA_P], s[:, COL_OMEGA_P],
+                          s[:, COL_THETA_S], s[:, COL_OMEGA_S], s[:, COL_Z],
+                          s[:, COL_FRICTION], t_start, t_end, stuck, ramp, result.stats)
+
+    def _integrate(self, segments, times):
+        if segments.shape[0] == 0:
+            # nothing to advance: every sample is the present instant
+            samples = np.empty((times.size, 7))
+            samples[:, COL_VOLTAGE] = self._drive.voltage_at_clock
+            samples[:, 1:6] = self._state
+            samples[:, COL_FRICTION] = self._hint.get('friction_torque', 0.0) \
+                if self._hint else 0.0
+            return IntegrationResult(self._state.copy(), samples,
+                                     {'stuck_ramp_time': 0.0, 'ramp_time': 0.0})
+        if self._integrator == 'fast':
+            result = fast.integrate(self._params, self._state, segments, times, self._load,
+                                    max_step=self._max_step, hint=self._hint)
+            self._hint = result.stats
+            return result
+        return reference.integrate(self._params, self._state, segments, times, self._load)
+
