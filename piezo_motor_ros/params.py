@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 import sys
 
+import numpy as np
 import yaml
 
 PACKAGE_NAME = 'piezo_motor_ros'
@@ -128,7 +129,7 @@ class ParamSpec:
                                  f'{self.allowed()}')
         if self.type is bool:
             # numpy.bool_ is not a bool subclass but is an unambiguous boolean
-            if isinstance(value, bool) or type(value).__name__ == 'bool_':
+            if isinstance(value, (bool, np.bool_)):
                 return bool(value)
             raise ParameterError(self.name, value, self.allowed(),
                                  f'parameter {self.name!r} = {value!r} has the wrong type '
