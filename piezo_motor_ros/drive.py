@@ -165,8 +165,9 @@ class Drive:
 
     def __init__(self, slew_rate=1e4, max_voltage=640.0, max_frequency=20000.0, t0=0.0):
         self.slew_rate = slew_rate
-        self._max_voltage = self._positive('max_voltage', max_voltage, 'V')
-        self._max_frequency = self._positive('max_frequency', max_frequency, 'Hz')
+        self._active = self._pending = None
+        self.max_voltage = max_voltage
+        self.max_frequency = max_frequency
         self.reset(t0)
 
     @staticmethod
@@ -189,13 +190,31 @@ class Drive:
 
     @property
     def max_voltage(self):
-        """Largest allowed amplitude [V]."""
+        """Largest allowed amplitude [V]; cannot go below an active or pending amplitude."""
         return self._max_voltage
+
+    @max_voltage.setter
+    def max_voltage(self, value):
+        value = self._positive('max_voltage', value, 'V')
+        for cmd in (self._active, self._pending):
+            if cmd is not None and cmd.amplitude > value:
+                raise DriveError('max_voltage', value,
+                                 f'>= the commanded amplitude {cmd.amplitude:g} V')
+        self._max_voltage = value
 
     @property
     def max_frequency(self):
-        """Largest allowed frequency [Hz]."""
+        """Largest allowed frequency [Hz]; cannot go below an active or pending frequency."""
         return self._max_frequency
+
+    @max_frequency.setter
+    def max_frequency(self, value):
+        value = self._positive('max_frequency', value, 'Hz')
+        for cmd in (self._active, self._pending):
+            if cmd is not None and cmd.frequency > value:
+                raise DriveError('max_frequency', value,
+                                 f'>= the commanded frequency {cmd.frequency:g} Hz')
+        self._max_frequency = value
 
     @property
     def time(self):
@@ -451,10 +470,12 @@ class Drive:
         keep = (rows[:, 0] < t_end) | ((rows[:, 0] == t_end) & (rows[:, 1] == t_end))
         last = first + int(np.count_nonzero(keep[first:]))
         rows = rows[first:last]
-        tail = rows[-1]
-        if tail[1] > t_end:
-            tail[3] = tail[2] + (tail[3] - tail[2]) * (t_end - tail[0]) / (tail[1] - tail[0])
-            tail[1] = t_end
+        if pe[-1] > t_end:
+            # the window ends inside the last generated period
+            tail = rows[-1]
+            if tail[1] > t_end:
+                tail[3] = tail[2] + (tail[3] - tail[2]) * (t_end - tail[0]) / (tail[1] - tail[0])
+                tail[1] = t_end
             self._t = t_end
             self._v = float(tail[3])
             self._k = j1
