@@ -68,7 +68,10 @@ pmr_make_venv() {
     local py="${PIEZO_PYTHON:-python3}"
     # A venv whose interpreter no longer runs (system Python upgraded or removed) or whose
     # creation was interrupted is rebuilt from scratch.
-    if [[ -f "${PMR_VENV}/.pmr-venv-ok" ]] && "${PMR_VPY}" -c '' >/dev/null 2>&1; then
+    # The stamp holds the venv's own path: a moved clone gets a new venv, since a venv's
+    # scripts name their interpreter by absolute path.
+    if [[ -f "${PMR_VENV}/.pmr-venv-ok" && "$(cat "${PMR_VENV}/.pmr-venv-ok")" == "${PMR_VENV}" ]] \
+            && "${PMR_VPY}" -c '' >/dev/null 2>&1; then
         # An explicit PIEZO_PYTHON of another minor version asks for a new venv.
         if [[ -z "${PIEZO_PYTHON:-}" ]] || [[ "$(pmr_minor "$py")" == "$(pmr_minor "${PMR_VPY}")" ]]; then
             return 0
@@ -81,7 +84,7 @@ pmr_make_venv() {
         "${PMR_VENV}/share" "${PMR_VENV}/pyvenv.cfg" "${PMR_VENV}/.pmr-venv-ok" \
         "${PMR_VENV}/.pmr-requirements.sha256" "${PMR_VENV}/.pmr-package.sha256"
     "$py" -m venv "${PMR_VENV}" || pmr_die "'$py -m venv ${PMR_VENV}' failed (Ubuntu/Debian: sudo apt install python3-venv)"
-    touch "${PMR_VENV}/.pmr-venv-ok"
+    printf '%s\n' "${PMR_VENV}" > "${PMR_VENV}/.pmr-venv-ok"
 }
 
 pmr_install_requirements() {
@@ -112,7 +115,8 @@ pmr_package_inputs() {
 pmr_install_package() {
     local stamp="${PMR_VENV}/.pmr-package.sha256" want inputs
     mapfile -t inputs < <(pmr_package_inputs)
-    want="$(pmr_sha "${inputs[@]}")"
+    # The repository path is part of it: the editable install points at the sources by path.
+    want="$(pmr_sha "${inputs[@]}")-$(printf '%s' "${PMR_REPO}" | sha256sum | cut -c1-16)"
     if [[ -f "$stamp" && "$(cat "$stamp")" == "$want" ]] && pmr_extension_present >/dev/null; then
         pmr_log "package: up to date (editable install of ${PMR_REPO}; $(pmr_extension_present))"
         return 0

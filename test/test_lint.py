@@ -6,6 +6,7 @@ order, single quotes, builtins, comprehensions, docstrings) and ament_pep257 (th
 convention), called as `colcon test` calls them on a ROS machine, so both routes agree.
 """
 
+import logging
 from pathlib import Path
 import warnings
 
@@ -36,9 +37,11 @@ def test_flake8(monkeypatch, tmp_path):
 
 @pytest.mark.linter
 @pytest.mark.pep257
-def test_pep257(monkeypatch, tmp_path, capsys):
+def test_pep257(monkeypatch, tmp_path, capsys, caplog):
     from ament_pep257.main import main
 
+    # pydocstyle logs every file at INFO; the findings are what a failure should show.
+    caplog.set_level(logging.WARNING, logger='pydocstyle')
     monkeypatch.chdir(tmp_path)
     rc = main(argv=_linted_paths())
     # The findings go to stderr, the list of checked files to stdout.
