@@ -195,6 +195,16 @@ NODE_KEYS = ('joint_name', 'publish_rate', 'time_mode', 'real_time_factor', 'max
 NODE_NAMESPACES = ('drive', 'vibrometer', 'integrator', 'qos_overrides')
 
 
+def _reject_unknown(mapping):
+    unknown = sorted(k for k in mapping if k not in PARAMETER_SPECS)
+    if unknown:
+        names = ', '.join(repr(k) for k in unknown)
+        raise ParameterError(', '.join(unknown), [mapping[k] for k in unknown],
+                             'one of: ' + ', '.join(MODEL_KEYS),
+                             f'unknown parameter(s) {names}: known parameters are '
+                             + ', '.join(MODEL_KEYS))
+
+
 @dataclasses.dataclass(frozen=True)
 class MotorParams:
     """
@@ -262,13 +272,7 @@ class MotorParams:
             Naming the unknown or missing keys, or the invalid value.
 
         """
-        unknown = sorted(k for k in mapping if k not in PARAMETER_SPECS)
-        if unknown:
-            raise ParameterError(
-                ', '.join(unknown), [mapping[k] for k in unknown],
-                'one of: ' + ', '.join(MODEL_KEYS),
-                f'unknown parameter(s) {", ".join(repr(k) for k in unknown)}: known '
-                f'parameters are {", ".join(MODEL_KEYS)}')
+        _reject_unknown(mapping)
         if base is None:
             missing = [k for k in MODEL_KEYS if k not in mapping]
             if missing:
@@ -299,13 +303,7 @@ class MotorParams:
             For an unknown name or an invalid value.
 
         """
-        unknown = sorted(k for k in changes if k not in PARAMETER_SPECS)
-        if unknown:
-            raise ParameterError(
-                ', '.join(unknown), [changes[k] for k in unknown],
-                'one of: ' + ', '.join(MODEL_KEYS),
-                f'unknown parameter(s) {", ".join(repr(k) for k in unknown)}: known '
-                f'parameters are {", ".join(MODEL_KEYS)}')
+        _reject_unknown(changes)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self):
