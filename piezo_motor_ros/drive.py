@@ -233,12 +233,12 @@ class Drive:
 
     @property
     def active(self):
-        """The command shaping the voltage now, or None when idle or aborting."""
+        """Get the command shaping the voltage now, or None when idle or aborting."""
         return self._active
 
     @property
     def pending(self):
-        """The command waiting for the end of the running period, or None."""
+        """Get the command waiting for the end of the running period, or None."""
         return self._pending
 
     @property
@@ -248,7 +248,7 @@ class Drive:
 
     @property
     def busy(self):
-        """True while a sawtooth runs (burst or continuous) or a ramp is in progress."""
+        """Tell whether a sawtooth runs (burst or continuous) or a ramp is in progress."""
         return self._mode in ('ramp', 'sawtooth')
 
     @property

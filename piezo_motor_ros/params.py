@@ -59,7 +59,7 @@ class ParamSpec:
     maximum: float = None
     min_inclusive: bool = True
     max_inclusive: bool = True
-    type: type = float
+    type: type = float  # noqa: A003 (the schema's field name)
 
     def allowed(self):
         """
@@ -245,7 +245,7 @@ class MotorParams:
             raise ParameterError(
                 't_coulomb, t_static', (self.t_coulomb, self.t_static),
                 't_coulomb <= t_static',
-                f'parameters \'t_coulomb\' = {self.t_coulomb!r} and \'t_static\' = '
+                f"parameters 't_coulomb' = {self.t_coulomb!r} and 't_static' = "
                 f'{self.t_static!r} are inconsistent: must be t_coulomb <= t_static (N·m)')
 
     @classmethod

@@ -16,10 +16,9 @@ import math
 import time
 
 import numpy as np
-from scipy.integrate import solve_ivp
-
 from piezo_motor_ros import friction
 from piezo_motor_ros.integration import check_inputs, IntegrationResult
+from scipy.integrate import solve_ivp
 
 # absolute tolerances per state: angles [rad], velocities [rad/s], bristle [rad]
 DEFAULT_ATOL = np.array([1e-12, 1e-9, 1e-12, 1e-9, 1e-13])

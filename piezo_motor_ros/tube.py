@@ -14,9 +14,7 @@ from piezo_motor_ros.params import MotorParams
 
 
 class TubeError(ValueError):
-    """
-    An invalid tube design value; carries ``name``, ``value`` and ``allowed``.
-    """
+    """An invalid tube design value; carries ``name``, ``value`` and ``allowed``."""
 
     def __init__(self, name, value, allowed):
         self.name = name

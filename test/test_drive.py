@@ -4,9 +4,8 @@ import math
 
 import numpy as np
 from numpy.testing import assert_array_equal
-import pytest
-
 from piezo_motor_ros.drive import Drive, DriveCommand, DriveError
+import pytest
 
 A = 480.0
 F = 1000.0
@@ -97,8 +96,8 @@ def test_burst_of_n_cycles_then_holds_zero():
     assert_array_equal(rest[1:4], saw[3:])
     assert_array_equal(rest[4:], [[3 * T, 5 * T, 0.0, 0.0]])
     assert drive.cycles_completed == 3
-    assert (drive.mode, drive.busy, drive.active, drive.voltage_at_clock) == ('idle', False,
-                                                                               None, 0.0)
+    state = (drive.mode, drive.busy, drive.active, drive.voltage_at_clock)
+    assert state == ('idle', False, None, 0.0)
     assert drive.period_start is None and drive.next_period_start is None
 
 
@@ -259,8 +258,8 @@ def test_clock_rules():
     with pytest.raises(ValueError, match='not finite'):
         drive.segments_until(math.nan)
     drive.reset(1.0)
-    assert (drive.time, drive.mode, drive.active, drive.cycles_completed) == (1.0, 'idle',
-                                                                               None, 0)
+    state = (drive.time, drive.mode, drive.active, drive.cycles_completed)
+    assert state == (1.0, 'idle', None, 0)
     assert_array_equal(drive.segments_until(2.0), [[1.0, 2.0, 0.0, 0.0]])
 
 

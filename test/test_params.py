@@ -4,12 +4,11 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
-import yaml
-
 from piezo_motor_ros.params import (
     default_params, default_params_file, derived_quantities, load_params, MODEL_KEYS,
     MotorParams, PARAMETER_SPECS, ParameterError, read_ros_parameters)
+import pytest
+import yaml
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'motor.yaml'
 

@@ -4,12 +4,11 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose, assert_array_equal
-import pytest
-
 from piezo_motor_ros import friction, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import IntegrationResult, SAMPLE_COLUMNS
 from piezo_motor_ros.params import MotorParams
+import pytest
 
 P = MotorParams()
 # friction of 1e-12 N·m against ~0.2 N·m of drive torque, and a rotor 2e5 times the stator
@@ -19,7 +18,7 @@ NO_FRICTION = P.replace(t_static=1e-12, t_coulomb=1e-12, sigma0=1e-6, sigma1=0.0
 
 
 def close(actual, desired, rtol=1e-7, scale=None):
-    """Column-wise assert_allclose with an absolute floor of rtol times the column's peak."""
+    """Assert column-wise closeness, with an absolute floor of rtol times the column's peak."""
     scale = np.abs(desired).max(axis=0) if scale is None else scale
     for col in range(desired.shape[1]):
         assert_allclose(actual[:, col], desired[:, col], rtol=rtol, atol=rtol * scale[col],
@@ -33,7 +32,7 @@ def sawtooth(amplitude, frequency, duty, cycles, t_end=None):
 
 
 def oscillator(p, theta0, omega0, v0, slope, tau):
-    """Closed form of I th'' + C th' + k th = delta (v0 + slope tau), underdamped."""
+    """Return the closed form of I th'' + C th' + k th = delta (v0 + slope tau), underdamped."""
     b = p.delta * slope / p.k_theta
     a = (p.delta * v0 - p.c_theta * b) / p.k_theta
     sigma = p.c_theta / (2.0 * p.i_stator)
@@ -54,7 +53,7 @@ def test_stator_matches_closed_form_driven_oscillator():
     times = np.linspace(0.0, 7e-4, 141)[1:]
     result = reference.integrate(NO_FRICTION, np.zeros(5), segments, times)
     expected = np.empty((times.size, 2))
-    theta, omega, t_prev = 0.0, 0.0, 0.0
+    theta, omega = 0.0, 0.0
     for t_a, t_b, v_a, v_b in segments:
         if t_b == t_a:
             continue

@@ -4,10 +4,9 @@ import dataclasses
 import math
 
 from numpy.testing import assert_allclose
-import pytest
-
 from piezo_motor_ros.params import MotorParams
 from piezo_motor_ros.tube import derive, paper_tube, TubeError
+import pytest
 
 
 def test_paper_tube_gives_table_2_within_2_percent():
@@ -59,8 +58,8 @@ def test_sign_convention_and_scaling():
 def test_to_params_replaces_the_stator_fields():
     d = derive(paper_tube())
     p = d.to_params()
-    assert (p.i_stator, p.k_theta, p.c_theta, p.delta) == (d.i_stator, d.k_theta, d.c_theta,
-                                                          d.delta)
+    derived = (d.i_stator, d.k_theta, d.c_theta, d.delta)
+    assert (p.i_stator, p.k_theta, p.c_theta, p.delta) == derived
     assert p.replace(i_stator=2.5e-9, k_theta=342.7, c_theta=2.3e-5,
                      delta=3.72e-4) == MotorParams()
     base = MotorParams(sigma0=100.0)
