@@ -72,6 +72,8 @@ def _claim_ros_domain():
 
 
 _DOMAIN_LOCK = _claim_ros_domain()
+# Set by pytest_sessionfinish for pytest_terminal_summary.
+_NO_TEST_RAN = []
 
 
 def pytest_configure(config):
@@ -102,9 +104,16 @@ def pytest_sessionfinish(session, exitstatus):
     ran = sum(len(reporter.stats.get(key, ()))
               for key in ('passed', 'failed', 'error', 'xfailed', 'xpassed'))
     if ran == 0:
-        reporter.write_line(
-            'ERROR: no test ran (every collected test was skipped or deselected)', red=True)
+        _NO_TEST_RAN.append(True)
         session.exitstatus = pytest.ExitCode.NO_TESTS_COLLECTED
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """Say why a run whose collected tests all skipped fails."""
+    if _NO_TEST_RAN:
+        terminalreporter.write_line(
+            'ERROR: no test ran (every collected test was skipped or deselected): '
+            'failing the run', red=True)
 
 
 @pytest.fixture(scope='session')

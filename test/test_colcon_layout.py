@@ -66,6 +66,29 @@ def _site_packages(prefix):
     return found[0]
 
 
+def _setup_py_keyword(name):
+    tree = ast.parse((REPO_ROOT / 'setup.py').read_text(encoding='utf-8'))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, 'id', None) == 'setup':
+            for keyword in node.keywords:
+                if keyword.arg == name:
+                    return ast.literal_eval(keyword.value)
+    raise AssertionError(f'setup.py passes no literal {name}= to setup()')
+
+
+def test_package_xml_is_valid_format_3_ament_python():
+    from catkin_pkg.package import parse_package
+
+    # parse_package validates the manifest (required tags, dependency syntax).
+    package = parse_package(str(REPO_ROOT / 'package.xml'))
+    assert package.package_format == 3
+    assert package.name == PACKAGE_NAME
+    assert package.get_build_type() == 'ament_python'
+    assert package.version == _setup_py_keyword('version'), 'package.xml and setup.py versions'
+    exec_keys = {dep.name for dep in package.exec_depends}
+    assert {'rclpy', 'python3-numpy', 'python3-scipy'} <= exec_keys
+
+
 def test_colcon_build_leaves_source_tree_clean(colcon_install):
     assert colcon_install.source_litter == (), (
         'colcon build left build artefacts in the source tree: '
