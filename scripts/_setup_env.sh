@@ -1,3 +1,4 @@
+# shellcheck shell=bash
 # Shared set-up of scripts/run and scripts/test (sourced, not executed).
 #
 # Makes <repo>/.venv with the system python3 if it is missing, installs requirements.txt into it
@@ -80,8 +81,8 @@ pmr_make_venv() {
     fi
     pmr_check_python "$py"
     pmr_log "creating the virtual environment ${PMR_VENV} with $(command -v "$py") ($("$py" -c 'import sys; print(sys.version.split()[0])'))"
-    rm -rf "${PMR_VENV:?}/bin" "${PMR_VENV}/lib" "${PMR_VENV}/lib64" "${PMR_VENV}/include" \
-        "${PMR_VENV}/share" "${PMR_VENV}/pyvenv.cfg" "${PMR_VENV}/.pmr-venv-ok" \
+    rm -rf "${PMR_VENV:?}/bin" "${PMR_VENV:?}/lib" "${PMR_VENV:?}/lib64" "${PMR_VENV:?}/include" \
+        "${PMR_VENV:?}/share" "${PMR_VENV:?}/pyvenv.cfg" "${PMR_VENV}/.pmr-venv-ok" \
         "${PMR_VENV}/.pmr-requirements.sha256" "${PMR_VENV}/.pmr-package.sha256"
     "$py" -m venv "${PMR_VENV}" || pmr_die "'$py -m venv ${PMR_VENV}' failed (Ubuntu/Debian: sudo apt install python3-venv)"
     printf '%s\n' "${PMR_VENV}" > "${PMR_VENV}/.pmr-venv-ok"
