@@ -81,6 +81,11 @@ def pytest_configure(config):
     config.addinivalue_line('markers', 'linter: marks tests that run a linter')
     config.addinivalue_line('markers', 'flake8: marks tests checking for flake8 compliance')
     config.addinivalue_line('markers', 'pep257: marks tests checking for PEP 257 compliance')
+    # lark (imported by the ROS wheels' rosidl parser when rclpy loads) uses modules that
+    # Python 3.11 deprecates; nothing in this project can act on that warning.
+    for module in ('sre_parse', 'sre_constants'):
+        config.addinivalue_line(
+            'filterwarnings', f"ignore:module '{module}' is deprecated:DeprecationWarning")
 
 
 def pytest_report_header(config):
