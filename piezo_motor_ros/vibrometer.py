@@ -1,0 +1,515 @@
+"""
+Laser Doppler vibrometer (LDV) signal model and its chunked encoding (numpy and scipy, no ROS).
+
+Signal model
+------------
+An LDV aimed tangentially at a spot at radius r on the rotor measures the tangential velocity
+v = r * omega_rotor [m/s] and, through its displacement decoder, d = r * theta_rotor [m].
+Sample k of the stream lies at t_k = k / fs of simulated time (k = 0 at the start of the run,
+fs the sample rate). The instrument is modelled as:
+
+1. **Anti-aliasing by interval averaging.** Sample k carries the exact mean velocity over the
+   preceding sample interval, ``r (theta(t_k) - theta(t_{k-1})) fs``: a causal boxcar filter of
+   length 1/fs (a real anti-alias filter: zeros at every multiple of fs, so the stator's
+   59 kHz ringing and the slip transients cannot fold onto low frequencies as point sampling
+   would make them). The integrator lands exactly on every t_k, so no finer grid is needed.
+   Its delay is 1/(2 fs) (5 µs at 100 kHz); stamps are the sample times t_k.
+2. **Noise.** White velocity noise of one-sided density ``noise_density`` [(m/s)/sqrt(Hz)],
+   i.e. a per-sample standard deviation ``noise_density * sqrt(fs / 2)``, from a seeded
+   ``numpy.random.Generator`` (reproducible). The displacement carries its integral (a random
+   walk), as a displacement obtained from the velocity decoder would.
+3. **Bandwidth.** A 4th-order Butterworth low-pass at ``bandwidth`` (-3 dB) [Hz], as the LDV's
+   output filter, applied to velocity and displacement alike. Since the same linear filter acts
+   on both, ``v_k = (d_k - d_{k-1}) fs`` holds for the outputs exactly as for the inputs: the
+   integrated velocity is the displacement.
+4. **Stream continuity.** Filter states, the previous angle and the noise integral carry over
+   from batch to batch, so any split of a run into batches gives the same samples.
+
+A reset of the motor ("position to 0") re-zeroes the LDV too (:meth:`Vibrometer.rebase`): no
+velocity spike, and the displacement restarts at r * theta.
+
+Chunk encoding (topic ``vibrometer``, ``std_msgs/msg/Float64MultiArray``)
+---------------------------------------------------------------------------
+Why this type: it is a standard, recordable type that ``ros2 bag record``, ``ros2 topic echo``,
+PlotJuggler and ``rosbags`` all read without custom messages, and it carries a contiguous block
+of float64 samples cheaply (one chunk per simulation batch, ~1000 samples at 100 kHz, instead
+of one message per sample that no executor could keep up with). Its ``layout`` makes a chunk
+self-describing: ``layout.data_offset`` leaves room for a header block in front of the samples
+(readers that follow the layout skip it), and the dimension labels name the quantities and
+their units. Stamped standard alternatives (``sensor_msgs/PointCloud2``, ``LaserScan``) would
+misuse geometric types. The first-sample time is carried as exact integer seconds and
+nanoseconds (a float64 of seconds would lose sub-microsecond resolution at ROS wall-clock
+times), so sample stamps stay exact; the running sample index makes a lost chunk visible.
+
+Layout of one chunk with n samples (see :data:`HEADER_FIELDS`)::
+
+    layout.data_offset = HEADER_SIZE (= 9)
+    layout.dim[0] = {label: 'tangential_velocity[m/s],tangential_displacement[m]',
+                     size: 2, stride: 2 n}
+    layout.dim[1] = {label: 'sample', size: n, stride: n}
+    data[0:9]         = [format_version (1), first_stamp_sec, first_stamp_nanosec,
+                         sample_rate [Hz], first_index, n, radius [m], bandwidth [Hz],
+                         noise_density [(m/s)/sqrt(Hz)]]
+    data[9:9+n]       = velocity [m/s] of samples first_index .. first_index + n - 1
+    data[9+n:9+2n]    = displacement [m] of the same samples
+
+Sample i of a chunk (0-based) has index ``first_index + i`` and the ROS time
+``first_stamp + i / sample_rate``. :func:`decode_chunks` turns chunks (live messages or
+messages read back from a bag) into numpy arrays and reports gaps and duplicates.
+"""
+
+import array
+import dataclasses
+import math
+import numbers
+
+import numpy as np
+from scipy import signal
+
+FORMAT_VERSION = 1
+#: Names of the header block, in order (``data[0:HEADER_SIZE]``).
+HEADER_FIELDS = ('format_version', 'first_stamp_sec', 'first_stamp_nanosec', 'sample_rate',
+                 'first_index', 'sample_count', 'radius', 'bandwidth', 'noise_density')
+HEADER_SIZE = len(HEADER_FIELDS)
+#: Label of the quantity dimension: the rows of the sample block, each with its unit.
+QUANTITY_LABEL = 'tangential_velocity[m/s],tangential_displacement[m]'
+SAMPLE_LABEL = 'sample'
+QUANTITIES = (('tangential_velocity', 'm/s'), ('tangential_displacement', 'm'))
+#: Order of the Butterworth output low-pass.
+FILTER_ORDER = 4
+
+_NS_PER_S = 1_000_000_000
+
+
+def _number(field, value, allowed, ok):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'vibrometer {field!r} = {value!r} has the wrong type '
+                         f'{type(value).__name__}: must be a number {allowed}')
+    value = float(value)
+    if not (math.isfinite(value) and ok(value)):
+        raise ValueError(f'vibrometer {field!r} = {value!r} is out of range: must be {allowed}')
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    """
+    Consecutive vibrometer samples.
+
+    Attributes
+    ----------
+    stamp_ns : int
+        ROS time of the first sample [ns].
+    sample_rate : float
+        Sample rate [Hz].
+    first_index : int
+        Running index of the first sample (0 = the first sample of the run).
+    velocity : numpy.ndarray
+        Tangential velocity [m/s].
+    displacement : numpy.ndarray
+        Tangential displacement [m].
+    radius : float
+        Radius of the measured spot [m].
+    bandwidth : float
+        Output low-pass bandwidth [Hz].
+    noise_density : float
+        Velocity noise density [(m/s)/sqrt(Hz)].
+
+    """
+
+    stamp_ns: int
+    sample_rate: float
+    first_index: int
+    velocity: np.ndarray
+    displacement: np.ndarray
+    radius: float
+    bandwidth: float
+    noise_density: float
+
+    def __len__(self):
+        """Return the number of samples."""
+        return int(self.velocity.size)
+
+
+class Vibrometer:
+    """
+    Stream-continuous LDV signal generator (see the module notes for the model).
+
+    Parameters
+    ----------
+    sample_rate : float
+        Sample rate fs [Hz], > 0.
+    radius : float
+        Radius of the measured spot on the rotor [m], > 0 and <= 1.
+    noise_density : float
+        One-sided white velocity noise density [(m/s)/sqrt(Hz)], >= 0.
+    bandwidth : float
+        -3 dB frequency of the output low-pass [Hz], > 0 and < fs / 2.
+    seed : int
+        Seed of the noise generator, >= 0.
+    theta0 : float
+        Rotor angle at t = 0 [rad] (the motor is taken to be at rest before).
+    origin_ns : int
+        ROS time of simulated time 0 [ns]; chunk stamps are ``origin_ns + k / fs``.
+
+    Raises
+    ------
+    ValueError
+        Naming the setting, its value and the allowed range.
+
+    """
+
+    def __init__(self, sample_rate=100e3, radius=1e-3, noise_density=0.0, bandwidth=20e3,
+                 seed=0, theta0=0.0, origin_ns=0):
+        self._fs = _number('sample_rate', sample_rate, '> 0 Hz', lambda v: v > 0.0)
+        self._radius = _number('radius', radius, '> 0 and <= 1 m', lambda v: 0.0 < v <= 1.0)
+        self.noise_density = noise_density
+        nyquist = self._fs / 2.0
+        self._bandwidth = _number('bandwidth', bandwidth,
+                                  f'> 0 and < sample_rate / 2 = {nyquist:g} Hz',
+                                  lambda v: 0.0 < v < nyquist)
+        if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
+            raise ValueError(f"vibrometer 'seed' = {seed!r} is invalid: must be an integer "
+                             '>= 0')
+        self._seed = int(seed)
+        self.origin_ns = int(origin_ns)
+        self._rng = np.random.default_rng(self._seed)
+        self._sos = signal.butter(FILTER_ORDER, self._bandwidth, btype='low', fs=self._fs,
+                                  output='sos')
+        self._zi_unit = signal.sosfilt_zi(self._sos)
+        self._next = 0
+        self._zi_v = np.zeros_like(self._zi_unit)
+        self.rebase(theta0)
+
+    # ---------------------------------------------------------------- settings
+    @property
+    def sample_rate(self):
+        """Sample rate [Hz]."""
+        return self._fs
+
+    @property
+    def radius(self):
+        """Radius of the measured spot [m]."""
+        return self._radius
+
+    @property
+    def bandwidth(self):
+        """Output low-pass bandwidth [Hz]."""
+        return self._bandwidth
+
+    @property
+    def seed(self):
+        """Seed of the noise generator."""
+        return self._seed
+
+    @property
+    def noise_density(self):
+        """Velocity noise density [(m/s)/sqrt(Hz)]; may change while streaming."""
+        return self._noise_density
+
+    @noise_density.setter
+    def noise_density(self, value):
+        self._noise_density = _number('noise_density', value, '>= 0 (m/s)/sqrt(Hz)',
+                                      lambda v: v >= 0.0)
+
+    @property
+    def next_index(self):
+        """Index of the next sample to be produced."""
+        return self._next
+
+    # ---------------------------------------------------------------- grid
+    def time_of(self, index):
+        """
+        Return the simulated time of sample(s) ``index``.
+
+        Parameters
+        ----------
+        index : int or numpy.ndarray
+            Sample index (indices).
+
+        Returns
+        -------
+        float or numpy.ndarray
+            ``index / sample_rate`` [s].
+
+        """
+        return np.asarray(index, dtype=np.float64) / self._fs
+
+    def sample_times(self, t_end):
+        """
+        Return the times of the samples not produced yet that lie at or before ``t_end``.
+
+        Parameters
+        ----------
+        t_end : float
+            End of the simulated span [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Times [s] of samples ``next_index, next_index + 1, ...`` up to ``t_end``
+            (possibly empty); feed the rotor angle at these times to :meth:`process`.
+
+        """
+        last = int(math.floor(t_end * self._fs))
+        # the float estimate can be off by one: decide with the exact sample times
+        while (last + 1) / self._fs <= t_end:
+            last += 1
+        while last >= self._next and last / self._fs > t_end:
+            last -= 1
+        if last < self._next:
+            return np.empty(0)
+        return np.arange(self._next, last + 1, dtype=np.float64) / self._fs
+
+    # ---------------------------------------------------------------- signal
+    def process(self, theta):
+        """
+        Turn the rotor angle at the next samples into a chunk of LDV output.
+
+        Parameters
+        ----------
+        theta : array_like
+            Rotor angle [rad] at the times :meth:`sample_times` returned (finite).
+
+        Returns
+        -------
+        Chunk
+            The samples, with indices from :attr:`next_index` on.
+
+        Raises
+        ------
+        ValueError
+            If an angle is not finite (the stream state is unchanged).
+
+        """
+        theta = np.asarray(theta, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(theta)):
+            raise ValueError('vibrometer input rotor angle is not finite')
+        first = self._next
+        n = theta.size
+        stamp = self.origin_ns + round(first / self._fs * _NS_PER_S)
+        if n == 0:
+            return Chunk(stamp, self._fs, first, np.empty(0), np.empty(0), self._radius,
+                         self._bandwidth, self._noise_density)
+        d_raw = self._radius * theta
+        v_raw = np.empty(n)
+        v_raw[0] = d_raw[0] - self._radius * self._theta_prev
+        v_raw[1:] = np.diff(d_raw)
+        v_raw *= self._fs
+        if self._noise_density > 0.0:
+            noise = self._rng.normal(0.0, self._noise_density * math.sqrt(self._fs / 2.0), n)
+            v_raw += noise
+            walk = self._walk + np.cumsum(noise) / self._fs
+            d_raw += walk
+            self._walk = float(walk[-1])
+        velocity, self._zi_v = signal.sosfilt(self._sos, v_raw, zi=self._zi_v)
+        displacement, self._zi_d = signal.sosfilt(self._sos, d_raw, zi=self._zi_d)
+        self._theta_prev = float(theta[-1])
+        self._next = first + n
+        return Chunk(stamp, self._fs, first, velocity, displacement, self._radius,
+                     self._bandwidth, self._noise_density)
+
+    def rebase(self, theta):
+        """
+        Re-zero the displacement at a new rotor angle (after a motor reset), without a spike.
+
+        Parameters
+        ----------
+        theta : float
+            Rotor angle [rad] from which the stream continues.
+
+        """
+        self._theta_prev = float(theta)
+        self._walk = 0.0
+        # the displacement filter restarts settled at the new value: no ringing
+        self._zi_d = self._zi_unit * (self._radius * self._theta_prev)
+
+
+# -------------------------------------------------------------------- encoding
+def encode_chunk(chunk, msg=None):
+    """
+    Encode a chunk as a ``std_msgs/msg/Float64MultiArray`` (layout: module notes).
+
+    Parameters
+    ----------
+    chunk : Chunk
+        The samples.
+    msg : std_msgs.msg.Float64MultiArray, optional
+        Message to fill (a new one by default).
+
+    Returns
+    -------
+    std_msgs.msg.Float64MultiArray
+        The message.
+
+    """
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    if msg is None:
+        msg = Float64MultiArray()
+    n = len(chunk)
+    sec, nanosec = divmod(int(chunk.stamp_ns), _NS_PER_S)
+    header = (float(FORMAT_VERSION), float(sec), float(nanosec), chunk.sample_rate,
+              float(chunk.first_index), float(n), chunk.radius, chunk.bandwidth,
+              chunk.noise_density)
+    data = np.empty(HEADER_SIZE + 2 * n)
+    data[:HEADER_SIZE] = header
+    data[HEADER_SIZE:HEADER_SIZE + n] = chunk.velocity
+    data[HEADER_SIZE + n:] = chunk.displacement
+    msg.layout.dim = [MultiArrayDimension(label=QUANTITY_LABEL, size=2, stride=2 * n),
+                      MultiArrayDimension(label=SAMPLE_LABEL, size=n, stride=n)]
+    msg.layout.data_offset = HEADER_SIZE
+    # array.array from bytes: the generated setter then skips its per-element type check
+    msg.data = array.array('d', data.tobytes())
+    return msg
+
+
+def parse_chunk(msg):
+    """
+    Decode one chunk message (a live message or one read back from a bag).
+
+    Parameters
+    ----------
+    msg : object
+        A ``std_msgs/msg/Float64MultiArray`` as published on ``vibrometer`` (anything with
+        ``layout.dim[i].label/size``, ``layout.data_offset`` and ``data``).
+
+    Returns
+    -------
+    Chunk
+        The samples.
+
+    Raises
+    ------
+    ValueError
+        If the message does not follow the chunk layout.
+
+    """
+    dims = list(msg.layout.dim)
+    data = np.asarray(msg.data, dtype=np.float64)
+    offset = int(msg.layout.data_offset)
+    if len(dims) != 2 or dims[0].label != QUANTITY_LABEL or int(dims[0].size) != 2:
+        raise ValueError(f'not a vibrometer chunk: layout.dim must be [{QUANTITY_LABEL!r} '
+                         f'(size 2), {SAMPLE_LABEL!r}], got '
+                         f'{[(d.label, int(d.size)) for d in dims]}')
+    n = int(dims[1].size)
+    if offset < HEADER_SIZE or data.size != offset + 2 * n:
+        raise ValueError(f'malformed vibrometer chunk: data_offset = {offset} (must be >= '
+                         f'{HEADER_SIZE}) and len(data) = {data.size} (must be data_offset + '
+                         f'2 * {n})')
+    head = dict(zip(HEADER_FIELDS, data[:HEADER_SIZE]))
+    if int(head['format_version']) != FORMAT_VERSION or int(head['sample_count']) != n:
+        raise ValueError(f'unsupported vibrometer chunk: format_version = '
+                         f'{head["format_version"]!r} (supported: {FORMAT_VERSION}), '
+                         f'sample_count = {head["sample_count"]!r} (layout says {n})')
+    stamp = int(head['first_stamp_sec']) * _NS_PER_S + int(head['first_stamp_nanosec'])
+    return Chunk(stamp, float(head['sample_rate']), int(head['first_index']),
+                 data[offset:offset + n].copy(), data[offset + n:offset + 2 * n].copy(),
+                 float(head['radius']), float(head['bandwidth']),
+                 float(head['noise_density']))
+
+
+@dataclasses.dataclass
+class VibrometerSeries:
+    """
+    A decoded vibrometer stream.
+
+    Attributes
+    ----------
+    t : numpy.ndarray
+        Time of each sample [s] since the first decoded sample (``t0_ns``).
+    velocity : numpy.ndarray
+        Tangential velocity [m/s].
+    displacement : numpy.ndarray
+        Tangential displacement [m].
+    index : numpy.ndarray
+        Running sample index (int64).
+    gaps : numpy.ndarray
+        Missing samples, shape (g, 2) int64: rows ``[first missing index, count]``.
+    stamp_ns : numpy.ndarray
+        ROS time of each sample [ns] (int64), to align with other stamped topics.
+    t0_ns : int
+        ROS time of the first decoded sample [ns] (0 when empty).
+    sample_rate : float
+        Sample rate [Hz] (NaN when empty).
+    radius : float
+        Radius of the measured spot [m] (NaN when empty).
+    duplicates : int
+        Samples received more than once (dropped from the arrays).
+
+    """
+
+    t: np.ndarray
+    velocity: np.ndarray
+    displacement: np.ndarray
+    index: np.ndarray
+    gaps: np.ndarray
+    stamp_ns: np.ndarray
+    t0_ns: int
+    sample_rate: float
+    radius: float
+    duplicates: int
+
+
+def decode_chunks(msgs):
+    """
+    Turn vibrometer chunks into numpy arrays of time and signal.
+
+    Chunks may come in any order (they are sorted by index); samples seen twice are kept once
+    and counted; missing index ranges are reported in ``gaps``.
+
+    Parameters
+    ----------
+    msgs : iterable
+        Chunk messages (see :func:`parse_chunk`) or :class:`Chunk` objects.
+
+    Returns
+    -------
+    VibrometerSeries
+        The stream.
+
+    Raises
+    ------
+    ValueError
+        If a message is not a chunk, or the chunks disagree on the sample rate.
+
+    """
+    chunks = [m if isinstance(m, Chunk) else parse_chunk(m) for m in msgs]
+    chunks = [c for c in chunks if len(c)]
+    empty_i = np.empty(0, dtype=np.int64)
+    if not chunks:
+        return VibrometerSeries(np.empty(0), np.empty(0), np.empty(0), empty_i,
+                                np.empty((0, 2), dtype=np.int64), empty_i, 0, math.nan,
+                                math.nan, 0)
+    rates = {c.sample_rate for c in chunks}
+    if len(rates) != 1:
+        raise ValueError(f'vibrometer chunks disagree on the sample rate: {sorted(rates)} Hz '
+                         f'(decode each stream separately)')
+    fs = rates.pop()
+    chunks.sort(key=lambda c: c.first_index)
+    step_ns = _NS_PER_S / fs
+    parts_v, parts_d, parts_i, parts_s = [], [], [], []
+    gaps = []
+    duplicates = 0
+    expected = chunks[0].first_index
+    for c in chunks:
+        n = len(c)
+        skip = max(0, min(n, expected - c.first_index))
+        duplicates += skip
+        if skip == n:
+            continue
+        if c.first_index > expected:
+            gaps.append((expected, c.first_index - expected))
+        i = np.arange(skip, n)
+        parts_v.append(c.velocity[skip:])
+        parts_d.append(c.displacement[skip:])
+        parts_i.append(c.first_index + i)
+        parts_s.append(c.stamp_ns + np.rint(i * step_ns).astype(np.int64))
+        expected = c.first_index + n
+    stamp = np.concatenate(parts_s)
+    t0 = int(stamp[0])
+    return VibrometerSeries(
+        t=(stamp - t0) * 1e-9, velocity=np.concatenate(parts_v),
+        displacement=np.concatenate(parts_d), index=np.concatenate(parts_i).astype(np.int64),
+        gaps=np.array(gaps, dtype=np.int64).reshape(-1, 2), stamp_ns=stamp, t0_ns=t0,
+        sample_rate=fs, radius=chunks[0].radius, duplicates=duplicates)

@@ -1,0 +1,238 @@
+"""
+The LDV signal model and its chunk encoding, against closed-form results.
+
+Reference results: the interval-averaged velocity of a sampled sine is the sine times
+sinc(f / fs) (the difference operator's gain), a bilinear Butterworth of order N has
+|H|^2 = 1 / (1 + (tan(pi f / fs) / tan(pi fc / fs))^(2N)), and a unit-DC-gain filter lags a
+ramp by its DC group delay.
+"""
+
+import math
+
+import numpy as np
+from piezo_motor_ros import vibrometer
+from piezo_motor_ros.vibrometer import Chunk, decode_chunks, encode_chunk, parse_chunk
+from piezo_motor_ros.vibrometer import Vibrometer
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from scipy import signal
+from std_msgs.msg import Float64MultiArray
+
+FS = 100e3
+BW = 20e3
+R = 1e-3
+
+
+def _butter_gain(f, fc=BW, fs=FS, order=vibrometer.FILTER_ORDER):
+    ratio = math.tan(math.pi * f / fs) / math.tan(math.pi * fc / fs)
+    return 1.0 / math.sqrt(1.0 + ratio ** (2 * order))
+
+
+def _run(vib, theta_of_t, t_end, batch=0.01):
+    """Stream theta(t) through the vibrometer in batches; return the decoded series."""
+    chunks = []
+    t = 0.0
+    while t < t_end - 1e-12:
+        t = min(t + batch, t_end)
+        times = vib.sample_times(t)
+        chunks.append(vib.process(theta_of_t(times)))
+    return decode_chunks(chunks)
+
+
+def _amplitude(x, f, fs=FS):
+    """Amplitude of the f component of x by projection (x spans whole periods)."""
+    t = np.arange(x.size) / fs
+    c = 2.0 * np.mean(x * np.cos(2 * np.pi * f * t))
+    s = 2.0 * np.mean(x * np.sin(2 * np.pi * f * t))
+    return math.hypot(c, s)
+
+
+def test_constant_velocity_and_ramp_lag():
+    omega = 0.37  # rad/s
+    vib = Vibrometer(FS, R, 0.0, BW)
+    series = _run(vib, lambda t: omega * t, 0.02)
+    settled = series.t > 2e-3
+    np.testing.assert_allclose(series.velocity[settled], R * omega, rtol=1e-12)
+    # a ramp through a unit-DC-gain filter lags by the DC group delay
+    _, delay = signal.group_delay(signal.sos2tf(vib._sos), w=[1e-6], fs=FS)
+    lag = delay[0] / FS
+    np.testing.assert_allclose(series.displacement[settled],
+                               R * omega * (series.t[settled] - lag), rtol=1e-9)
+
+
+@pytest.mark.parametrize('f', [1000.0, 15000.0])
+def test_passband_gain_is_sinc_times_butterworth(f):
+    amp = 0.2  # rad/s velocity amplitude
+    w = 2 * np.pi * f
+    vib = Vibrometer(FS, R, 0.0, BW)
+    series = _run(vib, lambda t: amp / w * np.sin(w * t), 0.05)
+    tail = series.velocity[series.t >= 0.01][:int(0.04 * FS)]
+    expected = R * amp * np.sinc(f / FS) * _butter_gain(f)
+    assert _amplitude(tail, f) == pytest.approx(expected, rel=2e-3)
+
+
+@pytest.mark.parametrize('f_in', [99e3, 60e3])
+def test_tones_above_nyquist_are_suppressed_not_aliased(f_in):
+    amp = 0.2
+    w = 2 * np.pi * f_in
+    vib = Vibrometer(FS, R, 0.0, BW)
+    series = _run(vib, lambda t: amp / w * np.sin(w * t), 0.05)
+    alias = abs(f_in - FS * round(f_in / FS))
+    tail = series.velocity[series.t >= 0.01][:int(0.04 * FS)]
+    got = _amplitude(tail, alias)
+    # point sampling would show the full amplitude R * amp at the alias frequency
+    expected = R * amp * abs(np.sinc(f_in / FS)) * _butter_gain(alias)
+    assert got == pytest.approx(expected, rel=0.05)
+    assert got < 0.011 * R * amp
+
+
+def _steps(t):
+    """Return a stick-slip-like rotor angle: 1e-3 rad up in 9 ms, 5.5e-4 rad back in 1 ms."""
+    phase = (t * 100.0) % 1.0
+    return 4.5e-4 * np.floor(t * 100.0) + np.where(phase < 0.9, 1e-3 * phase / 0.9,
+                                                   1e-3 - 5.5e-3 * (phase - 0.9))
+
+
+def test_any_batch_split_gives_the_same_stream():
+    rng = np.random.default_rng(3)
+    whole = _run(Vibrometer(FS, R, 1e-6, BW, seed=7), _steps, 0.1, batch=0.1)
+    vib = Vibrometer(FS, R, 1e-6, BW, seed=7)
+    chunks, t = [], 0.0
+    while t < 0.1:
+        t = min(t + rng.uniform(1e-6, 7e-3), 0.1)
+        chunks.append(vib.process(_steps(vib.sample_times(t))))
+    split = decode_chunks(chunks)
+    np.testing.assert_array_equal(split.index, whole.index)
+    np.testing.assert_array_equal(split.index, np.arange(int(0.1 * FS) + 1))
+    np.testing.assert_array_equal(split.velocity, whole.velocity)
+    np.testing.assert_allclose(split.displacement, whole.displacement, rtol=0, atol=1e-18)
+
+
+@pytest.mark.parametrize('noise', [0.0, 1e-5])
+def test_integrated_velocity_is_the_displacement(noise):
+    series = _run(Vibrometer(FS, R, noise, BW, seed=1), _steps, 0.2)
+    integral = np.cumsum(series.velocity[1:]) / FS
+    np.testing.assert_allclose(integral, series.displacement[1:] - series.displacement[0],
+                               rtol=0, atol=1e-15 + 1e-12 * np.max(np.abs(integral)))
+    if noise == 0.0:
+        # and the displacement is r * theta up to the filter's lag (18 µs: 1e-5 rad at the
+        # end of a 0.55 rad/s slip, 0.1 % of the 9e-3 rad travelled)
+        final = series.displacement[-1] - series.displacement[0]
+        assert final == pytest.approx(R * (_steps(0.2) - _steps(0.0)), rel=2e-3)
+
+
+def test_noise_density_and_seed():
+    density = 2e-6
+    n = 1 << 17
+    vib = Vibrometer(FS, R, density, BW, seed=11)
+    chunk = vib.process(np.zeros(n))
+    f, psd = signal.welch(chunk.velocity[1000:], fs=FS, nperseg=4096)
+    band = (f > 200.0) & (f < 5000.0)
+    assert np.mean(psd[band]) == pytest.approx(density ** 2, rel=0.05)
+    again = Vibrometer(FS, R, density, BW, seed=11).process(np.zeros(n))
+    other = Vibrometer(FS, R, density, BW, seed=12).process(np.zeros(n))
+    np.testing.assert_array_equal(again.velocity, chunk.velocity)
+    assert not np.allclose(other.velocity, chunk.velocity)
+
+
+def test_rebase_after_reset_has_no_spike():
+    vib = Vibrometer(FS, R, 0.0, BW)
+    before = _run(vib, lambda t: 2.0 + 0.3 * t, 0.01)
+    vib.rebase(0.0)
+    times = vib.sample_times(0.02)
+    after = vib.process(np.zeros(times.size))
+    assert np.max(np.abs(after.velocity)) <= np.max(np.abs(before.velocity)) * 1.01
+    np.testing.assert_allclose(after.displacement, 0.0, atol=1e-15)
+
+
+def test_sample_grid_is_exact_and_contiguous():
+    vib = Vibrometer(3e4 + 1.0 / 3.0, R, 0.0, 1e4)
+    got = []
+    for t_end in np.sort(np.random.default_rng(5).uniform(0.0, 0.05, 40)):
+        times = vib.sample_times(t_end)
+        got.append(times)
+        assert times.size == 0 or times[-1] <= t_end
+        vib.process(np.zeros(times.size))
+    times = np.concatenate(got)
+    k = np.arange(times.size)
+    np.testing.assert_array_equal(times, k / vib.sample_rate)
+
+
+def _chunks(n_chunks=6, size=1000, origin_ns=1_734_000_000_123_456_789):
+    vib = Vibrometer(FS, R, 0.0, BW, origin_ns=origin_ns)
+    out = []
+    for j in range(n_chunks):
+        times = vib.sample_times((j + 1) * size / FS - 0.5 / FS)
+        out.append(vib.process(_steps(times)))
+    return out
+
+
+def test_encode_decode_round_trip_through_serialization():
+    chunks = _chunks()
+    msgs = [deserialize_message(serialize_message(encode_chunk(c)), Float64MultiArray)
+            for c in chunks]
+    assert msgs[0].layout.dim[0].label == 'tangential_velocity[m/s],tangential_displacement[m]'
+    assert msgs[0].layout.data_offset == vibrometer.HEADER_SIZE
+    back = parse_chunk(msgs[1])
+    assert back.stamp_ns == chunks[1].stamp_ns
+    assert (back.first_index, back.sample_rate, back.radius) == (1000, FS, R)
+    np.testing.assert_array_equal(back.velocity, chunks[1].velocity)
+    series = decode_chunks(msgs)
+    assert series.gaps.shape == (0, 2) and series.duplicates == 0
+    np.testing.assert_array_equal(series.index, np.arange(6000))
+    # stamps: exact integer nanoseconds on the 10 µs grid, at a wall-clock origin
+    np.testing.assert_array_equal(np.diff(series.stamp_ns), 10_000)
+    assert series.t0_ns == 1_734_000_000_123_456_789
+    np.testing.assert_allclose(series.t, np.arange(6000) / FS, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(series.velocity,
+                                  np.concatenate([c.velocity for c in chunks]))
+
+
+def test_decode_reports_gaps_and_duplicates_in_any_order():
+    chunks = _chunks()
+    received = [chunks[3], chunks[0], chunks[1], chunks[1], chunks[4], chunks[5]]
+    series = decode_chunks(encode_chunk(c) for c in received)
+    np.testing.assert_array_equal(series.gaps, [[2000, 1000]])
+    assert series.duplicates == 1000
+    assert series.index.size == 5000
+    assert np.all(np.diff(series.index) > 0)
+    assert np.all(np.diff(series.stamp_ns) > 0)
+
+
+def test_decode_rejects_foreign_arrays_and_mixed_rates():
+    plain = Float64MultiArray(data=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match='not a vibrometer chunk'):
+        decode_chunks([plain])
+    bad = encode_chunk(_chunks(1)[0])
+    bad.data = bad.data[:-1]
+    with pytest.raises(ValueError, match='malformed'):
+        parse_chunk(bad)
+    other = Chunk(0, 5e4, 0, np.zeros(3), np.zeros(3), R, BW, 0.0)
+    with pytest.raises(ValueError, match='sample rate'):
+        decode_chunks([_chunks(1)[0], other])
+    empty = decode_chunks([])
+    assert empty.t.size == 0 and empty.gaps.shape == (0, 2)
+
+
+@pytest.mark.parametrize('kwargs,field', [
+    ({'sample_rate': 0.0}, 'sample_rate'),
+    ({'sample_rate': math.inf}, 'sample_rate'),
+    ({'radius': 0.0}, 'radius'),
+    ({'noise_density': -1e-6}, 'noise_density'),
+    ({'bandwidth': 50e3}, 'bandwidth'),
+    ({'bandwidth': 'fast'}, 'bandwidth'),
+    ({'seed': -1}, 'seed'),
+])
+def test_bad_settings_name_field_and_range(kwargs, field):
+    with pytest.raises(ValueError, match=field) as info:
+        Vibrometer(**kwargs)
+    assert 'must be' in str(info.value)
+
+
+def test_non_finite_angle_is_rejected_and_stream_unchanged():
+    vib = Vibrometer(FS, R, 0.0, BW)
+    times = vib.sample_times(1e-3)
+    with pytest.raises(ValueError, match='not finite'):
+        vib.process(np.full(times.size, np.nan))
+    assert vib.next_index == 0
+    assert np.all(np.isfinite(vib.process(np.zeros(times.size)).velocity))
