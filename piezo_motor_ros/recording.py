@@ -1,0 +1,632 @@
+"""
+Lossless recording of runs as rosbag2 bags (MCAP by default, sqlite3 optional).
+
+Two ways in:
+
+* :class:`BagRecorder`, in process: :meth:`BagRecorder.attach` taps every publisher (and every
+  subscription) of a node, so each message the node publishes is written to the bag as it is
+  published; nothing goes through DDS, so nothing can be dropped. Messages can also be fed
+  directly with :meth:`BagRecorder.write`.
+* the ``record`` executable: a node that subscribes to every topic of a namespace (and
+  ``/diagnostics``, ``/clock``) with KEEP_ALL history and the reliability the publishers offer,
+  as ``ros2 bag record`` would, and writes what it receives.
+
+The bags are written by the ``rosbags`` library's rosbag2 writer (format version 9, as Jazzy's
+rosbag2 writes it), with ``metadata.yaml``, CDR-serialised messages (``rclpy.serialization``,
+byte for byte what DDS carries) and the message definitions and type hashes of ROS 2 Jazzy, so
+``ros2 bag info/play``, ``rosbags`` and the ``mcap`` tools read them. The bag's timestamps are
+the recorder's clock when each message was published or received (the node's clock when
+attached: simulated time in ``time_mode: sim`` with ``use_sim_time``); the samples' own
+simulated times are in the messages' headers.
+"""
+
+import argparse
+import datetime
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+
+from piezo_motor_ros import __version__
+
+#: Storage plugins: rosbag2 storage id -> rosbags' StoragePlugin member name.
+STORAGE_IDS = {'mcap': 'MCAP', 'sqlite3': 'SQLITE3'}
+DEFAULT_STORAGE = 'mcap'
+#: rosbag2 metadata version written (the one ROS 2 Jazzy writes).
+BAG_VERSION = 9
+
+INSTALL_HINT = ('recording and analysis need the `rosbags` library, a pure-Python rosbag2 '
+                'reader/writer that has no rosdep key: pip install rosbags (on the ROS route in '
+                'a venv made with `python3 -m venv --system-site-packages`, or with `pip install '
+                '--user --break-system-packages rosbags`)')
+
+#: Topics never recorded: the ROS graph's own chatter.
+EXCLUDED_TOPICS = ('/rosout', '/parameter_events')
+#: Absolute topics recorded besides those of the namespace.
+GLOBAL_TOPICS = ('/diagnostics', '/clock')
+
+#: Prefix of the keys this package puts in the bag's ``custom_data``.
+CUSTOM_PREFIX = 'piezo_motor_ros.'
+
+
+class RecordingError(RuntimeError):
+    """A bag cannot be written (missing library, bad storage, existing folder ...)."""
+
+
+def import_rosbags():
+    """
+    Import the parts of ``rosbags`` the recorder and the analysis use.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        ``Writer``, ``StoragePlugin``, ``AnyReader``, ``typestore`` (ROS 2 Jazzy) and the QoS
+        enums.
+
+    Raises
+    ------
+    RecordingError
+        When ``rosbags`` is not installed, saying how to install it.
+
+    """
+    import types
+
+    try:
+        from rosbags import interfaces
+        from rosbags.highlevel import AnyReader
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import get_typestore, Stores
+    except ImportError as exc:
+        raise RecordingError(f'{INSTALL_HINT} (import failed: {exc})') from exc
+    return types.SimpleNamespace(Writer=Writer, StoragePlugin=StoragePlugin, AnyReader=AnyReader,
+                                 typestore=get_typestore(Stores.ROS2_JAZZY),
+                                 interfaces=interfaces)
+
+
+def message_type_name(msg_class):
+    """
+    Return the ROS type name of a generated message class, e.g. ``'std_msgs/msg/Float64'``.
+
+    Parameters
+    ----------
+    msg_class : type
+        A rosidl-generated Python message class.
+
+    Returns
+    -------
+    str
+        ``package/msg/Name``.
+
+    """
+    parts = msg_class.__module__.split('.')
+    return f'{parts[0]}/{parts[1]}/{msg_class.__name__}'
+
+
+def _qos_to_rosbags(qos, rb):
+    """Convert an rclpy QoSProfile to the rosbags Qos tuple stored in the metadata."""
+    i = rb.interfaces
+
+    def duration(d):
+        ns = d.nanoseconds if hasattr(d, 'nanoseconds') else 0
+        if ns >= 2 ** 63 - 1 or ns < 0:
+            # rclpy's "infinite" duration: rosbag2 writes the RMW default for it
+            return i.QosTime(2147483647, 4294967295)
+        return i.QosTime(ns // 1_000_000_000, ns % 1_000_000_000)
+
+    def enum(cls, policy):
+        try:
+            return cls[policy.name.upper()]
+        except KeyError:
+            return cls.UNKNOWN
+
+    return i.Qos(enum(i.QosHistory, qos.history), int(qos.depth),
+                 enum(i.QosReliability, qos.reliability),
+                 enum(i.QosDurability, qos.durability), duration(qos.deadline),
+                 duration(qos.lifespan), enum(i.QosLiveliness, qos.liveliness),
+                 duration(qos.liveliness_lease_duration),
+                 bool(qos.avoid_ros_namespace_conventions))
+
+
+def _jsonable(value):
+    if isinstance(value, (bool, int, str)) or value is None:
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    try:
+        return [_jsonable(v) for v in value]
+    except TypeError:
+        return repr(value)
+
+
+class BagRecorder:
+    """
+    Write ROS messages into a new rosbag2 bag, from any thread, dropping nothing.
+
+    Parameters
+    ----------
+    path : str
+        Bag folder to create (must not exist).
+    storage : str
+        ``'mcap'`` (default) or ``'sqlite3'``.
+    clock : callable, optional
+        Returns the bag timestamp [ns] of a message written without one (default: wall clock).
+    custom_data : dict, optional
+        String key/values stored in ``metadata.yaml``'s ``custom_data``.
+
+    Raises
+    ------
+    RecordingError
+        If ``rosbags`` is missing, the storage is unknown or the folder exists.
+
+    Notes
+    -----
+    Use as a context manager or call :meth:`close`, which writes the index and
+    ``metadata.yaml``; a bag that is never closed is incomplete.
+
+    """
+
+    def __init__(self, path, storage=DEFAULT_STORAGE, clock=None, custom_data=None):
+        if storage not in STORAGE_IDS:
+            raise RecordingError(f'storage = {storage!r}: must be one of '
+                                 f'{", ".join(STORAGE_IDS)}')
+        self._rb = import_rosbags()
+        from rosbags.rosbag2.errors import WriterError
+
+        self.path = os.fspath(path)
+        self.storage = storage
+        self._clock = clock if clock is not None else time.time_ns
+        self._lock = threading.Lock()
+        self._connections = {}
+        self._counts = {}
+        self._tapped_publishers = set()
+        self._writer = self._rb.Writer(
+            self.path, version=BAG_VERSION,
+            storage_plugin=getattr(self._rb.StoragePlugin, STORAGE_IDS[storage]))
+        try:
+            self._writer.open()
+        except WriterError as exc:
+            raise RecordingError(f'cannot create bag {self.path!r}: {exc}') from exc
+        self.set_custom_data('recorder', f'piezo_motor_ros {__version__} BagRecorder')
+        for key, value in (custom_data or {}).items():
+            self.set_custom_data(key, value)
+        self._closed = False
+
+    # ------------------------------------------------------------------ writing
+    @property
+    def counts(self):
+        """Messages written so far, by topic (a copy)."""
+        with self._lock:
+            return dict(self._counts)
+
+    @property
+    def closed(self):
+        """Return True once :meth:`close` has run."""
+        return self._closed
+
+    def set_custom_data(self, key, value):
+        """
+        Store a key/value in the bag's ``custom_data`` (prefixed ``piezo_motor_ros.``).
+
+        Parameters
+        ----------
+        key : str
+            Key without prefix.
+        value : str or object
+            A string, or anything JSON-serialisable (stored as JSON).
+
+        """
+        if not isinstance(value, str):
+            value = json.dumps(_jsonable(value))
+        with self._lock:
+            self._writer.set_custom_data(CUSTOM_PREFIX + key, value)
+
+    def add_topic(self, topic, msgtype, qos=None):
+        """
+        Declare a topic (done implicitly by :meth:`write`).
+
+        Parameters
+        ----------
+        topic : str
+            Fully qualified topic name.
+        msgtype : str
+            ROS type name, e.g. ``'sensor_msgs/msg/JointState'``.
+        qos : rclpy.qos.QoSProfile, optional
+            The publisher's QoS, stored as the topic's offered QoS.
+
+        Raises
+        ------
+        RecordingError
+            If the type is not a ROS 2 Jazzy type known to ``rosbags`` or the topic was
+            declared with another type.
+
+        """
+        with self._lock:
+            self._add_topic(topic, msgtype, qos)
+
+    def _add_topic(self, topic, msgtype, qos):
+        known = self._connections.get(topic)
+        if known is not None:
+            if known.msgtype != msgtype:
+                raise RecordingError(f'topic {topic!r} is recorded as {known.msgtype}, not '
+                                     f'{msgtype}')
+            return known
+        store = self._rb.typestore
+        if msgtype not in store.fielddefs:
+            raise RecordingError(f'type {msgtype!r} of topic {topic!r} is not a ROS 2 Jazzy '
+                                 'standard type known to rosbags')
+        offered = [] if qos is None else [_qos_to_rosbags(qos, self._rb)]
+        conn = self._writer.add_connection(topic, msgtype, typestore=store,
+                                           offered_qos_profiles=offered)
+        self._connections[topic] = conn
+        self._counts[topic] = 0
+        return conn
+
+    def write(self, topic, msg, timestamp=None, msgtype=None, qos=None):
+        """
+        Write one message.
+
+        Parameters
+        ----------
+        topic : str
+            Fully qualified topic name.
+        msg : object or bytes
+            An rclpy message, or its CDR serialisation (then ``msgtype`` is required unless
+            the topic is declared).
+        timestamp : int, optional
+            Bag timestamp [ns]; default: the recorder's clock.
+        msgtype : str, optional
+            ROS type name (default: from the message's class).
+        qos : rclpy.qos.QoSProfile, optional
+            Offered QoS, used when the topic is new.
+
+        """
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            data = bytes(msg)
+        else:
+            from rclpy.serialization import serialize_message
+
+            msgtype = msgtype or message_type_name(type(msg))
+            data = serialize_message(msg)
+        stamp = int(self._clock() if timestamp is None else timestamp)
+        with self._lock:
+            if self._closed:
+                return
+            conn = self._connections.get(topic)
+            if conn is None:
+                if msgtype is None:
+                    raise RecordingError(f'topic {topic!r}: give msgtype for raw bytes')
+                conn = self._add_topic(topic, msgtype, qos)
+            self._writer.write(conn, stamp, data)
+            self._counts[topic] += 1
+
+    # ------------------------------------------------------------------ in-process taps
+    def attach(self, node, publishers=True, subscriptions=True, parameters=True):
+        """
+        Record everything ``node`` publishes (and receives) from now on, in process.
+
+        Each publisher's ``publish`` is wrapped to write the message after publishing it; each
+        subscription's callback is wrapped to write what arrives, except on topics that a
+        tapped publisher already records (so one process holding publisher and subscriber is
+        not recorded twice). Bag timestamps come from the node's clock. Publishers and
+        subscriptions created after the call are not tapped.
+
+        Parameters
+        ----------
+        node : rclpy.node.Node
+            The node.
+        publishers, subscriptions : bool
+            What to tap.
+        parameters : bool
+            Store the node's parameters in ``custom_data`` (key ``parameters.<node name>``).
+
+        Returns
+        -------
+        BagRecorder
+            ``self``.
+
+        """
+        clock = node.get_clock()
+
+        def stamp():
+            return clock.now().nanoseconds
+
+        if publishers:
+            for pub in list(node.publishers):
+                topic = pub.topic_name
+                if topic in EXCLUDED_TOPICS:
+                    continue
+                self.add_topic(topic, message_type_name(pub.msg_type), pub.qos_profile)
+                self._tapped_publishers.add(topic)
+                pub.publish = self._tap_publish(pub.publish, topic, stamp)
+        if subscriptions:
+            for sub in list(node.subscriptions):
+                topic = sub.topic_name
+                if topic in EXCLUDED_TOPICS or sub.raw:
+                    continue
+                sub.callback = self._tap_callback(sub.callback, topic,
+                                                  message_type_name(sub.msg_type), stamp)
+        if parameters:
+            self.set_custom_data(f'parameters.{node.get_fully_qualified_name()}',
+                                 node_parameters(node))
+        return self
+
+    def _tap_publish(self, publish, topic, stamp):
+        def tapped(msg):
+            publish(msg)
+            self.write(topic, msg, stamp())
+        return tapped
+
+    def _tap_callback(self, callback, topic, msgtype, stamp):
+        def tapped(msg, *info):
+            if topic not in self._tapped_publishers:
+                self.write(topic, msg, stamp(), msgtype)
+            return callback(msg, *info)
+        return tapped
+
+    # ------------------------------------------------------------------ closing
+    def close(self):
+        """Finish the bag: write the storage index and ``metadata.yaml``. Idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.close()
+
+    def __enter__(self):
+        """Return the recorder."""
+        return self
+
+    def __exit__(self, *exc):
+        """Close the bag."""
+        self.close()
+
+
+def node_parameters(node):
+    """
+    Return a node's parameters as a JSON-friendly dict.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node.
+
+    Returns
+    -------
+    dict
+        ``name -> value``.
+
+    """
+    names = node.list_parameters([], 0).names
+    return {p.name: _jsonable(p.value) for p in node.get_parameters(names)}
+
+
+# ---------------------------------------------------------------------- the `record` node
+def _subscription_qos(publisher_infos):
+    """KEEP_ALL with the reliability and durability every publisher can serve."""
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+    reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+                   for i in publisher_infos)
+    latched = publisher_infos and all(
+        i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in publisher_infos)
+    return QoSProfile(history=HistoryPolicy.KEEP_ALL, depth=1000,
+                      reliability=(ReliabilityPolicy.RELIABLE if reliable
+                                   else ReliabilityPolicy.BEST_EFFORT),
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
+                                  else DurabilityPolicy.VOLATILE))
+
+
+def _import_message(msgtype):
+    import importlib
+
+    package, kind, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def in_namespace(topic, namespace):
+    """
+    Tell whether a topic is recorded for a namespace.
+
+    Parameters
+    ----------
+    topic : str
+        Fully qualified topic name.
+    namespace : str
+        ``'/'`` or ``'/axis1'``.
+
+    Returns
+    -------
+    bool
+        True for topics under the namespace and the global ones (``/diagnostics``,
+        ``/clock``), never for ``/rosout`` or ``/parameter_events``.
+
+    """
+    if topic in EXCLUDED_TOPICS:
+        return False
+    if topic in GLOBAL_TOPICS:
+        return True
+    ns = '/' + namespace.strip('/')
+    return ns == '/' or topic.startswith(ns + '/')
+
+
+class RecordNode:
+    """
+    Subscribe to every topic of a namespace as it appears and write what arrives.
+
+    Parameters
+    ----------
+    recorder : BagRecorder
+        Where to write.
+    namespace : str
+        ``'/'`` for everything, or a node namespace such as ``'/axis1'``.
+    topics : list of str, optional
+        Record only these (relative names resolve against ``namespace``).
+    context : rclpy.Context, optional
+        Private context (tests).
+    use_sim_time : bool
+        Stamp the bag with ``/clock`` time, as ``ros2 bag record --use-sim-time``.
+
+    """
+
+    #: Period of the look-up for new topics [s].
+    DISCOVERY_PERIOD = 0.1
+
+    def __init__(self, recorder, namespace='/', topics=None, context=None, use_sim_time=False):
+        from rclpy.node import Node
+        from rclpy.parameter import Parameter
+
+        self.recorder = recorder
+        self.namespace = '/' + namespace.strip('/')
+        overrides = [Parameter('use_sim_time', Parameter.Type.BOOL, True)] if use_sim_time \
+            else []
+        self.node = Node('piezo_recorder', namespace=self.namespace, context=context,
+                         parameter_overrides=overrides, start_parameter_services=False)
+        self._wanted = None
+        if topics:
+            self._wanted = {self._resolve(t) for t in topics}
+        self._subs = {}
+        self.discover()
+        self._timer = self.node.create_timer(self.DISCOVERY_PERIOD, self.discover)
+
+    def _resolve(self, topic):
+        if topic.startswith('/'):
+            return topic
+        return (self.namespace.rstrip('/') + '/' + topic) if self.namespace != '/' \
+            else '/' + topic
+
+    def discover(self):
+        """Subscribe to recordable topics that have appeared since the last look."""
+        for topic, types in self.node.get_topic_names_and_types():
+            if topic in self._subs or not types:
+                continue
+            if self._wanted is not None and topic not in self._wanted:
+                continue
+            if self._wanted is None and not in_namespace(topic, self.namespace):
+                continue
+            infos = self.node.get_publishers_info_by_topic(topic)
+            if not infos:
+                continue
+            msgtype = types[0]
+            try:
+                msg_class = _import_message(msgtype)
+                self.recorder.add_topic(topic, msgtype, infos[0].qos_profile)
+            except (ImportError, AttributeError, ValueError, RecordingError) as exc:
+                self.node.get_logger().warning(f'not recording {topic} ({msgtype}): {exc}')
+                self._subs[topic] = None
+                continue
+            clock = self.node.get_clock()
+
+            def callback(data, _topic=topic):
+                self.recorder.write(_topic, data, clock.now().nanoseconds)
+
+            self._subs[topic] = self.node.create_subscription(
+                msg_class, topic, callback, _subscription_qos(infos), raw=True)
+            self.node.get_logger().info(f'recording {topic} ({msgtype})')
+
+    @property
+    def topics(self):
+        """Topics subscribed to."""
+        return sorted(t for t, s in self._subs.items() if s is not None)
+
+    def destroy(self):
+        """Destroy the node (the recorder stays open)."""
+        self.node.destroy_node()
+
+
+def default_bag_name(now=None):
+    """Return ``piezo_YYYYmmdd-HHMMSS``, a new bag folder name like rosbag2's."""
+    now = datetime.datetime.now() if now is None else now
+    return now.strftime('piezo_%Y%m%d-%H%M%S')
+
+
+def main(argv=None):
+    """
+    Entry point of the ``record`` executable.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments (default ``sys.argv[1:]``); ``--ros-args ...`` go to rclpy.
+
+    Returns
+    -------
+    int
+        Exit status.
+
+    """
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ros_args = []
+    if '--ros-args' in argv:
+        k = argv.index('--ros-args')
+        argv, ros_args = argv[:k], argv[k:]
+    parser = argparse.ArgumentParser(
+        prog='record', description='Record every topic of the simulated motor (and '
+        '/diagnostics) into a rosbag2 bag, with KEEP_ALL QoS, until --duration or Ctrl-C.')
+    parser.add_argument('--output', '-o', help='bag folder to create (default: '
+                        'piezo_<date>-<time>)')
+    parser.add_argument('--duration', type=float, help='stop after this many seconds of '
+                        'wall time (default: until SIGINT/SIGTERM)')
+    parser.add_argument('--namespace', default='/', help='record the topics under this '
+                        'namespace, e.g. /axis1 (default: all)')
+    parser.add_argument('--topics', nargs='+', help='record only these topics (relative names '
+                        'resolve against --namespace)')
+    parser.add_argument('--storage', '-s', default=DEFAULT_STORAGE, choices=list(STORAGE_IDS),
+                        help='storage plugin (default: mcap)')
+    parser.add_argument('--use-sim-time', action='store_true', help='stamp the bag with /clock '
+                        'time')
+    args = parser.parse_args(argv)
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        parser.error(f'--duration = {args.duration!r} s: must be finite and > 0')
+    output = args.output or default_bag_name()
+    try:
+        recorder = BagRecorder(output, args.storage, custom_data={
+            'namespace': args.namespace, 'command': ' '.join(['record'] + sys.argv[1:])})
+    except RecordingError as exc:
+        parser.exit(1, f'record: error: {exc}\n')
+    return _spin_record(recorder, args, ros_args, output)
+
+
+def _spin_record(recorder, args, ros_args, output):
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+
+    stop = threading.Event()
+    rclpy.init(args=['record'] + ros_args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    rec = RecordNode(recorder, args.namespace, args.topics, use_sim_time=args.use_sim_time)
+    executor = SingleThreadedExecutor()
+    executor.add_node(rec.node)
+    sys.stderr.write(f'record: writing {output} ({args.storage}); Ctrl-C to stop\n')
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    last_report = time.monotonic()
+    try:
+        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+            executor.spin_once(timeout_sec=0.05)
+            if time.monotonic() - last_report >= 5.0:
+                last_report = time.monotonic()
+                total = sum(recorder.counts.values())
+                sys.stderr.write(f'record: {total} messages on {len(rec.topics)} topics\n')
+    except ExternalShutdownException:
+        pass
+    finally:
+        # drain what has already arrived, then finish the bag
+        for _ in range(100):
+            executor.spin_once(timeout_sec=0.0)
+        recorder.close()
+        executor.shutdown()
+        rec.destroy()
+        rclpy.try_shutdown()
+    counts = recorder.counts
+    sys.stderr.write(f'record: wrote {output}: ' + ', '.join(
+        f'{t} {n}' for t, n in sorted(counts.items())) + '\n')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
