@@ -22,8 +22,8 @@
 #include <math.h>
 #include <string.h>
 
-#define NLEVEL_MAX 40
 #define NPARAM 13
+#define NCONTROL 5
 
 typedef struct {
     double h, e11, e12, e21, e22;
@@ -36,10 +36,9 @@ typedef struct {
     /* derived */
     double zw, wd, w0sq, gmax, gmin;
     /* stepping controls */
-    double h_max, h_min, h_stick, eta;
-    int nlevel;
-    Prop lv[NLEVEL_MAX];
-    Prop stick;
+    double h_max, h_min, h_stick, eta, mu;
+    int order2;
+    Prop pmax, stick;
 } Model;
 
 typedef struct {
@@ -112,33 +111,26 @@ typedef struct {
 } StepOut;
 
 /*
- * One step of length h from state y, drive voltage vt at the step start with slope dv [V/s].
- * Returns 0 on success, -1 if the nonlinear solve did not produce a finite root.
+ * Solve M = sigma0 zbar(x) + sigma1 (z1(x) - z0)/h + B x/h + dm, x = x0 - cc M, for the mean
+ * friction torque M of the step.  Returns M and sets *xo, *z1o; counts iterations in *iters.
  */
-static int take_step(const Model *m, const Prop *p, const double *y, double vt, double dv,
-                     double load, double m_guess, StepOut *o)
+static double solve_torque(const Model *m, double h, double x0, double cc, double z0, double dm,
+                           double m_guess, double load, double *xo, double *z1o, int *iters)
 {
-    double h = p->h;
-    double thp0 = y[0], wp0 = y[1], ths0 = y[2], ws0 = y[3], z0 = y[4];
-    double q = m->delta * dv / m->k;
-    double pf = (m->delta * vt - m->c * q) / m->k;
-    double thp_free = pf * (1.0 - p->e11) + q * h + p->e11 * thp0 + p->e12 * (wp0 - q);
-    double wp_free = q + p->e21 * (thp0 - pf) + p->e22 * (wp0 - q);
-    double h2i = h * h / (2.0 * m->is);
-    double x0 = thp_free - thp0 - ws0 * h + load * h2i;
-    double cc = (1.0 - p->e11) / m->k + h2i;
+    /* 1e-9 of the torques at stake: far below what moves any angle measurably */
+    const double tol_rel = 1e-9;
     double lin = 1.0 + m->b * cc / h;
     double zmax = fabs(z0) > m->gmax ? fabs(z0) : m->gmax;
-    double s1max = m->s1;
-    double zb = m->s0 * zmax + 2.0 * s1max * zmax / h;
-    double lo = (m->b * x0 / h - zb) / lin, hi = (m->b * x0 / h + zb) / lin;
+    double zb = m->s0 * zmax + 2.0 * m->s1 * zmax / h + fabs(dm);
+    double rhs0 = m->b * x0 / h + dm;
+    double lo = (rhs0 - zb) / lin, hi = (rhs0 + zb) / lin;
     /*
      * z1(x) has a kink at x = 0, where Newton would oscillate: decide the sign of x at the root
      * first (F is increasing in M and x = 0 at M = x0/cc), then iterate on the smooth side only.
      */
     double m_at0 = x0 / cc;
     if (m_at0 > lo && m_at0 < hi) {
-        double f0 = m_at0 * lin - m->b * x0 / h - m->s0 * z0;
+        double f0 = m_at0 * lin - rhs0 - m->s0 * z0;
         if (f0 > 0.0) {
             hi = m_at0;
         } else {
@@ -152,19 +144,18 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
     } else if (!(mm < hi)) {
         mm = hi - 1e-9 * (hi - lo);
     }
-    /* far below any torque that matters: T_s ~ 1e-4 N m, so this is ~1e-12 relative */
-    double tol = 1e-12 * (m->ts + fabs(load)) + 1e-15 * fabs(mm);
+    double tol = tol_rel * (m->ts + fabs(load) + fabs(mm));
     int it;
-    double x = 0.0, z1 = z0;
+    double x = 0.0, z1 = z0, dzdx, dzdg;
     for (it = 0; it < 100; it++) {
         x = x0 - cc * mm;
         double v = x / h;
-        double dgdv, dzdx, dzdg;
+        double dgdv;
         double g = stribeck_g(m, v, &dgdv);
         double s1 = sigma1_eff(m, v);
         z1 = bristle_z1(z0, x, g, &dzdx, &dzdg);
         double zz = m->s0 * 0.5 * (z0 + z1) + s1 * (z1 - z0) / h;
-        double f = mm * lin - m->b * x0 / h - zz;
+        double f = mm * lin - rhs0 - zz;
         if (f > 0.0) {
             hi = mm;
         } else {
@@ -186,13 +177,64 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
         }
         mm = mn;
     }
-    o->iters = it + 1;
+    *iters += it + 1;
+    *xo = x;
+    *z1o = z1;
+    return mm;
+}
+
+/*
+ * One step of length h from state y, drive voltage vt at the step start with slope dv [V/s].
+ *
+ * The first pass holds the friction torque constant over the step (trapezoidal bristle
+ * average).  Where the bristle moves inside the step, a second pass uses Simpson's rule for
+ * the time integrals of z: the bristle at mid-step comes from the cubic Hermite path of the
+ * relative displacement.  That corrects the mean torque (sigma0 term) and the torque's first
+ * moment, which shifts rotor and stator positions (the sigma1 impulse itself is exact:
+ * sigma1 (z1 - z0)).  Returns 0 on success, -1 on a non-finite result.
+ */
+static int take_step(const Model *m, const Prop *p, const double *y, double vt, double dv,
+                     double load, double m_guess, StepOut *o)
+{
+    double h = p->h;
+    double thp0 = y[0], wp0 = y[1], ths0 = y[2], ws0 = y[3], z0 = y[4];
+    double q = m->delta * dv / m->k;
+    double pf = (m->delta * vt - m->c * q) / m->k;
+    double thp_free = pf * (1.0 - p->e11) + q * h + p->e11 * thp0 + p->e12 * (wp0 - q);
+    double wp_free = q + p->e21 * (thp0 - pf) + p->e22 * (wp0 - q);
+    double h2i = h * h / (2.0 * m->is);
+    double x0 = thp_free - thp0 - ws0 * h + load * h2i;
+    double cc = (1.0 - p->e11) / m->k + h2i;
+    int iters = 0;
+    double x, z1;
+    double mm = solve_torque(m, h, x0, cc, z0, 0.0, m_guess, load, &x, &z1, &iters);
+    double dj1 = 0.0;
+    if (m->order2) {
+        double va = wp0 - ws0;
+        double vb = wp_free + mm * p->e21 / m->k - (ws0 + (mm - load) * h / m->is);
+        double xm = 0.5 * x + 0.125 * h * (va - vb);
+        /* only on a monotone path: a reversal inside is resolved by the step control */
+        if (x != 0.0 && xm * x > 0.0 && fabs(xm) < fabs(x) && va * x >= 0.0 && vb * x >= 0.0) {
+            double d1, d2;
+            double zm = bristle_z1(z0, xm, g_of(m, 2.0 * xm / h), &d1, &d2);
+            double dev = zm - 0.5 * (z0 + z1);
+            /* below 1e-3 g the correction changes nothing that matters: skip the solve */
+            if (fabs(dev) > 1e-3 * m->gmin) {
+                double dm = m->s0 * (2.0 / 3.0) * dev;
+                dj1 = m->s0 * h * h * (z0 - z1) / 12.0 +
+                      sigma1_eff(m, x / h) * (2.0 * h / 3.0) * dev;
+                mm = solve_torque(m, h, x0 - dj1 / m->mu, cc, z0, dm, mm, load, &x, &z1,
+                                  &iters);
+            }
+        }
+    }
+    o->iters = iters;
     o->m = mm;
     o->x = x;
     o->z = z1;
-    o->thp = thp_free - mm * (1.0 - p->e11) / m->k;
+    o->thp = thp_free - mm * (1.0 - p->e11) / m->k - dj1 / m->ip;
     o->wp = wp_free + mm * p->e21 / m->k;
-    o->ths = ths0 + ws0 * h + (mm - load) * h2i;
+    o->ths = ths0 + ws0 * h + (mm - load) * h2i + dj1 / m->is;
     o->ws = ws0 + (mm - load) * h / m->is;
     if (!(isfinite(o->thp) && isfinite(o->wp) && isfinite(o->ths) && isfinite(o->ws) &&
           isfinite(o->z) && isfinite(mm))) {
@@ -230,9 +272,9 @@ static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, 
     return 0;
 }
 
-static int model_init(Model *m, const double *pr, double h_max, double h_min, double h_stick,
-                      double eta)
+static int model_init(Model *m, const double *pr, const double *ctl)
 {
+    double h_max = ctl[0], h_min = ctl[1], h_stick = ctl[2], eta = ctl[3];
     m->k = pr[0];
     m->c = pr[1];
     m->ip = pr[2];
@@ -265,21 +307,17 @@ static int model_init(Model *m, const double *pr, double h_max, double h_min, do
     m->h_min = h_min;
     m->h_stick = h_stick;
     m->eta = eta;
-    int n = 0;
-    double h = h_max;
-    while (n < NLEVEL_MAX && h >= h_min * (1.0 - 1e-12)) {
-        prop_make(&m->lv[n], h, m);
-        n++;
-        h *= 0.5;
-    }
-    m->nlevel = n;
+    m->order2 = ctl[4] != 0.0;
+    m->mu = m->ip * m->is / (m->ip + m->is);
+    prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
     return 0;
 }
 
 /*
- * integrate(params, state, segments, sample_times, out, load_torque, h_max, h_min, h_stick, eta)
- *   params: 13 floats (see fast.py), state: writable float64[5] (updated on success),
+ * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
+ *   params: 13 floats, controls: 5 floats (h_max, h_min, h_stick, eta, second_order; see
+ *   fast.py), state: writable float64[5] (updated on success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
  *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
@@ -287,19 +325,24 @@ static int model_init(Model *m, const double *pr, double h_max, double h_min, do
  */
 static PyObject *integrate(PyObject *self, PyObject *args)
 {
-    PyObject *po, *so, *sego, *sto, *outo;
-    double load, h_max, h_min, h_stick, eta, m_prev, h_prev;
-    if (!PyArg_ParseTuple(args, "OOOOOddddddd", &po, &so, &sego, &sto, &outo, &load, &h_max,
-                          &h_min, &h_stick, &eta, &m_prev, &h_prev)) {
+    PyObject *po, *co, *so, *sego, *sto, *outo;
+    double load, m_prev, h_prev;
+    if (!PyArg_ParseTuple(args, "OOOOOOddd", &po, &co, &so, &sego, &sto, &outo, &load, &m_prev,
+                          &h_prev)) {
         return NULL;
     }
-    Py_buffer pb, sb, gb, tb, ob;
+    Py_buffer pb, cb, sb, gb, tb, ob;
     if (get_buf(po, &pb, 0, "params", NPARAM) < 0) {
         return NULL;
     }
+    if (get_buf(co, &cb, 0, "controls", NCONTROL) < 0) {
+        PyBuffer_Release(&pb);
+        return NULL;
+    }
     Model m;
-    int bad = model_init(&m, (const double *)pb.buf, h_max, h_min, h_stick, eta);
+    int bad = model_init(&m, (const double *)pb.buf, (const double *)cb.buf);
     PyBuffer_Release(&pb);
+    PyBuffer_Release(&cb);
     if (bad) {
         return NULL;
     }
@@ -368,8 +411,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             int crossed = 0;
             for (int tries = 0;; tries++) {
                 const Prop *pp;
-                if (h == m.lv[0].h) {
-                    pp = &m.lv[0];
+                if (h == m.pmax.h) {
+                    pp = &m.pmax;
                 } else if (h == m.stick.h) {
                     pp = &m.stick;
                 } else {

@@ -12,11 +12,20 @@ of drive segments (thousands of steps), never once per step. The scheme:
   ``M = sigma0 (z0 + z1) / 2 + sigma1 (z1 - z0) / h + B x / h`` is solved implicitly: x is
   affine in M, which leaves one monotone scalar equation (Newton inside a bisection bracket,
   split at the kink x = 0);
-* step sizes adapt: the bristle may change by at most ``eta`` times g per step, a step over
-  which the relative velocity reverses (tested on a cubic Hermite interpolant of it) is
-  shortened to land on the reversal, deep slip runs at ``max_step`` and a stuck rotor under a
-  quiet stator at ``stick_step``;
+* where the bristle moves inside a step, a second pass replaces the trapezoidal time average
+  of z by Simpson's rule, with the bristle at mid-step taken from the cubic Hermite path of
+  the relative displacement; this corrects the mean torque and its first moment, which shifts
+  the rotor and stator positions (``second_order``; the sigma1 impulse sigma1 (z1 - z0) is
+  exact either way);
+* step sizes adapt: the bristle may change by at most ``eta`` times T_c / sigma0 per step, a
+  step over which the relative velocity reverses (tested on a cubic Hermite interpolant of it)
+  is shortened to land on the reversal, deep slip runs at ``max_step`` and a stuck rotor under
+  a quiet stator at ``stick_step``;
 * the step grid hits every drive breakpoint and every sample time exactly.
+
+Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
+measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for the figures,
+including the high-preload case where the default controls are not within 0.5 %.
 """
 
 import time
@@ -61,7 +70,7 @@ def pack_params(params):
 
 def integrate(params, state, segments, sample_times, load_torque=0.0, *,
               max_step=DEFAULT_MAX_STEP, min_step=DEFAULT_MIN_STEP,
-              stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, hint=None):
+              stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, second_order=True, hint=None):
     """
     Integrate the motor over drive segments with the compiled fast scheme.
 
@@ -82,6 +91,9 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
         Step-size bounds [s], see the module notes; ``min_step <= max_step <= stick_step``.
     eta : float
         Largest bristle change per step relative to T_c / sigma0 (> 0).
+    second_order : bool
+        Apply the Simpson correction of the bristle's time integrals (default; False gives the
+        plain first-order scheme, for comparison).
     hint : dict, optional
         ``stats`` of the previous batch of the same run; carries the friction torque and the
         step size across batch boundaries so that a run split into batches steps alike.
@@ -120,10 +132,11 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     out = np.empty((rest.size, 7), dtype=np.float64)
     m_prev = float(hint.get('friction_torque', 0.0)) if hint else 0.0
     h_prev = float(hint.get('next_step', 0.0)) if hint else 0.0
+    controls = np.array([max_step, min_step, stick_step, eta, 1.0 if second_order else 0.0],
+                        dtype=np.float64)
     counters = _stepper.integrate(
-        pack_params(params), y, np.ascontiguousarray(segments).reshape(-1), rest, out,
-        load_torque, float(max_step), float(min_step), float(stick_step), float(eta),
-        m_prev, h_prev)
+        pack_params(params), controls, y, np.ascontiguousarray(segments).reshape(-1), rest,
+        out, load_torque, m_prev, h_prev)
     samples[n0:] = out
     names = ('steps', 'newton_iterations', 'rejected_steps', 'reversals', 'stuck_ramp_time',
              'ramp_time', 'friction_torque', 'next_step')
