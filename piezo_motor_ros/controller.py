@@ -1,0 +1,1070 @@
+"""
+Step-count position controller of the stick-slip motor, free of ROS.
+
+:class:`StepController` turns a target angle and sampled joint angles into drive commands
+(:class:`~piezo_motor_ros.drive.DriveCommand`): it counts steps, it does not servo a voltage.
+The ROS wrapper (:mod:`piezo_motor_ros.controller_node`) only moves messages in and out.
+
+How a move goes
+---------------
+The rotor rests at 0 V at a *base* angle. A DC level V twists the stuck stator, and the rotor
+with it, by ``dc_gain * V`` (``delta / k_theta`` = 1.0855e-6 rad/V with Table 2), so every
+target ``x*`` with ``0 <= x* - base <= dc_gain * max_amplitude`` is reached without another
+step: this is the *DC window*. The controller therefore
+
+1. steps (state ``moving``) until the base lands in the DC window, aiming at its middle:
+   bursts of N sawtooth cycles at the coarse amplitude far away (N from the error and the
+   estimated step, capped by a burst limit that starts at ``first_burst_cycles`` each move
+   and grows four-fold after each burst that went as predicted), and near the window a single
+   cycle at the amplitude whose predicted step covers the remaining distance;
+2. finishes (state ``settling``) with a DC hold ``V = (x* - base) / dc_gain`` and corrects V
+   from the measured error until inside ``tolerance``;
+3. reports ``settled`` once the error stayed inside ``tolerance`` for ``settle_time``, and keeps
+   holding (a disturbance out of the window starts a new correction).
+
+Each burst is evaluated only when it is over and the rotor is at rest (all samples of the last
+``rest_time`` within ``rest_band``), no earlier than the burst's duration plus
+``command_latency`` after the command.
+
+Step model and estimator
+------------------------
+A burst of N cycles from rest moves the rotor by ``s(V) N + o(V)`` in its direction: a per-
+cycle step s and a start/stop offset o (the first cycle of a forward burst goes farther, of a
+backward one less far; measured with the model, o is history- and load-independent while s is
+what a load changes). The model-based guess is :class:`StepTable`, simulated with
+:class:`~piezo_motor_ros.model.MotorModel` for the coarse frequency and duty at a grid of
+amplitudes (N = 1 and N = 3 bursts, both directions, ~30 ms of CPU). Online,
+:class:`StepEstimator` fits one scale r per direction, ``d = r s(V) N + o(V)``, by least
+squares with exponential forgetting after every complete burst.
+
+Stall
+-----
+A burst whose displacement in the commanded direction is below ``stall_progress`` times the
+unloaded model prediction is a *no-progress* burst; after each one the burst limit shrinks
+four-fold (so an overload does not drag the rotor far back), and ``stall_bursts`` of them in a
+row stop the move with state ``stalled``.
+"""
+
+import collections
+import dataclasses
+import math
+
+import numpy as np
+
+from piezo_motor_ros.drive import DriveCommand
+from piezo_motor_ros.params import default_params, ParameterError
+
+IDLE = 'idle'
+MOVING = 'moving'
+SETTLING = 'settling'
+SETTLED = 'settled'
+STALLED = 'stalled'
+ERROR = 'error'
+STATES = (IDLE, MOVING, SETTLING, SETTLED, STALLED, ERROR)
+
+#: The command that stops the drive: amplitude 0 ramps to 0 V and idles.
+STOP = DriveCommand(0.0, 0.0, 0.0, 1, 0)
+
+# Where the base is aimed inside the DC window, as a fraction of the window: the middle leaves
+# the largest margin on both sides for a step that lands off its prediction.
+_WINDOW_AIM = 0.5
+# Bursts longer than this many cycles aim this much short, so an estimate that is a few percent
+# off leaves a little way to go instead of an overshoot.
+_LONG_BURST = 10
+_APPROACH_MARGIN = 0.03
+# A burst "went as predicted" (its limit may grow) when observed / predicted is in this range.
+_CONSISTENT = (0.5, 2.0)
+_BURST_GROWTH = 4
+# Clip of the estimated step scale: it never plans with a reversed or absurd step.
+_SCALE_LIMITS = (0.05, 4.0)
+# Forgetting factor of the step estimator per burst, and of the DC gain per DC move.
+_FORGET_STEP = 0.3
+_FORGET_DC = 0.5
+# DC moves smaller than this do not refine the DC gain (their response is too small to weigh).
+_DC_LEARN_MIN_V = 20.0
+# A rotor that is still moving this long after a command was due is evaluated anyway.
+_REST_TIMEOUT = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class Spec:
+    """
+    Schema of one controller setting (validation, ROS descriptors, messages).
+
+    Attributes
+    ----------
+    unit : str
+        SI unit ('' for a pure number).
+    description : str
+        What it does.
+    minimum, maximum : float
+        Inclusive range.
+    type : type
+        ``float`` or ``int``.
+
+    """
+
+    unit: str
+    description: str
+    minimum: float
+    maximum: float
+    type: type = float  # noqa: A003 (schema field)
+
+    def allowed(self):
+        """Describe the allowed range, e.g. ``'>= 0 and <= 10 s'``."""
+        unit = f' {self.unit}' if self.unit else ''
+        kind = 'an integer ' if self.type is int else ''
+        return f'{kind}>= {self.minimum:g} and <= {self.maximum:g}{unit}'
+
+
+_TWO_PI = 2.0 * math.pi
+
+#: Settings of :class:`ControllerConfig`, by name (the ROS parameter names of the node).
+CONFIG_SPECS = collections.OrderedDict((
+    ('tolerance', Spec('rad', 'half-width of the target window', 1e-9, 0.1)),
+    ('settle_time', Spec('s', 'time inside the window before the move counts as settled',
+                         0.0, 10.0)),
+    ('coarse_amplitude', Spec('V', 'sawtooth amplitude of the coarse bursts', 1.0, 1e4)),
+    ('coarse_frequency', Spec('Hz', 'sawtooth frequency of all bursts', 1.0, 1e5)),
+    ('coarse_duty', Spec('1', 'fraction of the period taken by the fall in the forward '
+                         'direction (backward bursts use the mirrored waveform)', 0.0, 1.0)),
+    ('min_amplitude', Spec('V', 'smallest amplitude of a fine (single-cycle) step', 1.0, 1e4)),
+    ('max_amplitude', Spec('V', 'largest amplitude the controller commands (sawtooth or DC '
+                           'hold); sets the DC window dc_gain * max_amplitude', 1.0, 1e4)),
+    ('max_frequency', Spec('Hz', 'largest drive frequency the controller may command',
+                           1.0, 1e5)),
+    ('dc_slew_rate', Spec('V/s', 'ramp rate of the driver for DC levels and returns to 0 V '
+                          '(must match the driver)', 1.0, 1e9)),
+    ('soft_limit_lower', Spec('rad', 'targets below are rejected', -1e6, 1e6)),
+    ('soft_limit_upper', Spec('rad', 'targets above are rejected', -1e6, 1e6)),
+    ('move_timeout', Spec('s', 'a move not settled after this long stops with error',
+                          0.01, 1e5)),
+    ('stall_bursts', Spec('', 'consecutive no-progress bursts that declare a stall', 1, 100,
+                          int)),
+    ('stall_progress', Spec('1', 'a burst moving less than this fraction of the unloaded '
+                            'model prediction made no progress', 0.0, 1.0)),
+    ('first_burst_cycles', Spec('', 'burst limit at the start of each move [cycles]', 1,
+                                1000000, int)),
+    ('max_burst_cycles', Spec('', 'largest burst [cycles]', 1, 1000000, int)),
+    ('command_latency', Spec('s', 'time a drive command may take to reach the driver (plant '
+                             'time); bursts are evaluated this long after their end',
+                             0.0, 10.0)),
+    ('rest_time', Spec('s', 'the rotor is at rest when all samples of this long agree within '
+                       'rest_band', 0.0, 1.0)),
+    ('rest_band', Spec('rad', 'spread of positions that still counts as rest', 0.0, 1e-2)),
+))
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """
+    Settings of :class:`StepController` (SI units; see :data:`CONFIG_SPECS`).
+
+    Defaults suit Table 2 of the paper: 480 V coarse bursts at 1 kHz, duty 0 (stick-slip, about
+    4.4e-4 rad per cycle), DC window up to 640 V (6.9e-4 rad).
+    """
+
+    tolerance: float = 2e-6
+    settle_time: float = 0.05
+    coarse_amplitude: float = 480.0
+    coarse_frequency: float = 1000.0
+    coarse_duty: float = 0.0
+    min_amplitude: float = 80.0
+    max_amplitude: float = 640.0
+    max_frequency: float = 2000.0
+    dc_slew_rate: float = 1e4
+    soft_limit_lower: float = -_TWO_PI
+    soft_limit_upper: float = _TWO_PI
+    move_timeout: float = 60.0
+    stall_bursts: int = 3
+    stall_progress: float = 0.1
+    first_burst_cycles: int = 50
+    max_burst_cycles: int = 2000
+    command_latency: float = 0.02
+    rest_time: float = 0.004
+    rest_band: float = 5e-7
+
+    def __post_init__(self):
+        """Validate every field and the relations between fields."""
+        for name, spec in CONFIG_SPECS.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(name, value, spec.allowed(),
+                                     f'controller setting {name!r} = {value!r} has the wrong '
+                                     f'type {type(value).__name__}: must be {spec.allowed()}')
+            if spec.type is int:
+                if float(value) != int(value):
+                    raise ParameterError(name, value, spec.allowed())
+                value = int(value)
+            else:
+                value = float(value)
+            if not (math.isfinite(value) and spec.minimum <= value <= spec.maximum):
+                raise ParameterError(name, value, spec.allowed(),
+                                     f'controller setting {name!r} = {value!r} is out of '
+                                     f'range: must be {spec.allowed()}')
+            object.__setattr__(self, name, value)
+        self._relation('min_amplitude', 'coarse_amplitude', 'min_amplitude <= coarse_amplitude')
+        self._relation('coarse_amplitude', 'max_amplitude',
+                       'coarse_amplitude <= max_amplitude')
+        self._relation('coarse_frequency', 'max_frequency', 'coarse_frequency <= max_frequency')
+        self._relation('first_burst_cycles', 'max_burst_cycles',
+                       'first_burst_cycles <= max_burst_cycles')
+        if not self.soft_limit_lower < self.soft_limit_upper:
+            raise ParameterError('soft_limit_lower, soft_limit_upper',
+                                 (self.soft_limit_lower, self.soft_limit_upper),
+                                 'soft_limit_lower < soft_limit_upper')
+
+    def _relation(self, low, high, allowed):
+        if not getattr(self, low) <= getattr(self, high):
+            raise ParameterError(f'{low}, {high}', (getattr(self, low), getattr(self, high)),
+                                 allowed, f'controller settings {low} = {getattr(self, low)!r}'
+                                 f' and {high} = {getattr(self, high)!r}: must be {allowed}')
+
+    def replace(self, **changes):
+        """Return a validated copy with some settings changed."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self):
+        """Return the settings as a plain dict."""
+        return dataclasses.asdict(self)
+
+
+class TargetError(ValueError):
+    """
+    A target the controller refuses (not finite, or outside the soft limits).
+
+    Attributes
+    ----------
+    value : float
+        The target [rad].
+    allowed : str
+        The accepted range.
+
+    """
+
+    def __init__(self, value, allowed, message):
+        self.name = 'target'
+        self.value = value
+        self.allowed = allowed
+        super().__init__(message)
+
+
+# ------------------------------------------------------------------------------ step table
+@dataclasses.dataclass(frozen=True)
+class StepTable:
+    """
+    Model-based burst displacements: ``d(N, V) = step(V) N + offset(V)`` per direction.
+
+    Magnitudes are along the direction of the burst (a positive value moves the way the burst
+    drives); values between grid amplitudes are interpolated linearly, and 0 V moves nothing.
+
+    Attributes
+    ----------
+    amplitudes : numpy.ndarray
+        Increasing amplitudes [V], starting at 0.
+    step : dict
+        ``{+1: array, -1: array}`` per-cycle step [rad/cycle].
+    offset : dict
+        ``{+1: array, -1: array}`` start/stop offset of a burst [rad].
+    dc_gain : float
+        Rotor angle per DC volt while stuck, ``delta / k_theta`` [rad/V].
+    frequency, duty : float
+        The drive the table was simulated for [Hz], [1].
+
+    """
+
+    amplitudes: np.ndarray
+    step: dict
+    offset: dict
+    dc_gain: float
+    frequency: float
+    duty: float
+
+    def per_cycle(self, direction, amplitude):
+        """Return the per-cycle step [rad] at ``amplitude`` [V] in ``direction`` (+1/-1)."""
+        return float(np.interp(amplitude, self.amplitudes, self.step[direction]))
+
+    def start_offset(self, direction, amplitude):
+        """Return the burst offset [rad] at ``amplitude`` [V] in ``direction``."""
+        return float(np.interp(amplitude, self.amplitudes, self.offset[direction]))
+
+    def displacement(self, direction, amplitude, cycles, scale=1.0):
+        """
+        Predict the displacement of a burst along its direction.
+
+        Parameters
+        ----------
+        direction : int
+            +1 or -1.
+        amplitude : float
+            [V].
+        cycles : int
+            N >= 1.
+        scale : float
+            Factor on the per-cycle step (the estimator's correction).
+
+        Returns
+        -------
+        float
+            Displacement magnitude along ``direction`` [rad].
+
+        """
+        return (scale * self.per_cycle(direction, amplitude) * cycles
+                + self.start_offset(direction, amplitude))
+
+    @classmethod
+    def from_model(cls, params=None, frequency=1000.0, duty=0.0, amplitudes=None,
+                   load_torque=0.0, settle=0.002):
+        """
+        Simulate the table with :class:`~piezo_motor_ros.model.MotorModel`.
+
+        For each amplitude and direction, bursts of 1 and 3 cycles from rest give
+        ``step = (d3 - d1) / 2`` and ``offset = d1 - step``.
+
+        Parameters
+        ----------
+        params : MotorParams, optional
+            Model parameters (default: Table 2).
+        frequency : float
+            Sawtooth frequency [Hz].
+        duty : float
+            Forward duty [1] (backward uses direction -1, the mirrored waveform).
+        amplitudes : array_like, optional
+            Grid [V]; default 16 points up to ``params.max_voltage``.
+        load_torque : float
+            Load during the simulation [N·m] (0: the unloaded guess).
+        settle : float
+            Rest after each burst before the rotor angle is read [s].
+
+        Returns
+        -------
+        StepTable
+            The table.
+
+        """
+        from piezo_motor_ros.model import MotorModel  # the compiled core, only when simulating
+
+        params = default_params() if params is None else params
+        if amplitudes is None:
+            amplitudes = np.linspace(0.0, params.max_voltage, 17)[1:]
+        amplitudes = np.asarray(amplitudes, dtype=np.float64)
+        model = MotorModel(params, max_frequency=max(frequency, 1.0))
+        model.load_torque = load_torque
+
+        def burst(amplitude, direction, cycles):
+            model.reset()
+            model.advance(model.time + settle)
+            start = model.state[2]
+            model.command(DriveCommand(float(amplitude), frequency, duty, direction, cycles))
+            model.advance(model.time + cycles / frequency + settle)
+            return direction * (model.state[2] - start)
+
+        step, offset = {}, {}
+        for direction in (1, -1):
+            d1 = np.array([burst(a, direction, 1) for a in amplitudes])
+            d3 = np.array([burst(a, direction, 3) for a in amplitudes])
+            s = 0.5 * (d3 - d1)
+            step[direction] = np.concatenate(([0.0], s))
+            offset[direction] = np.concatenate(([0.0], d1 - s))
+        grid = np.concatenate(([0.0], amplitudes))
+        return cls(grid, step, offset, params.delta / params.k_theta, float(frequency),
+                   float(duty))
+
+
+# ------------------------------------------------------------------------------ estimator
+class StepEstimator:
+    """
+    Online correction of a :class:`StepTable`: one step scale per direction, and the DC gain.
+
+    The scale r of direction s is the least-squares fit of ``d - o(V) = r s(V) N`` over the
+    observed bursts, each older burst weighted down by the forgetting factor; a prior of one
+    coarse cycle at r = 1 makes the first move start from the model's guess.
+
+    Parameters
+    ----------
+    table : StepTable
+        The model-based guess.
+    reference_amplitude : float
+        Amplitude whose per-cycle step sets the prior's weight [V].
+
+    """
+
+    def __init__(self, table, reference_amplitude):
+        self._table = table
+        self._reference = float(reference_amplitude)
+        self.reset()
+
+    @property
+    def table(self):
+        """Return the model-based :class:`StepTable`."""
+        return self._table
+
+    def reset(self):
+        """Forget every observation: back to the model-based guess."""
+        self._sxy = {}
+        self._sxx = {}
+        for direction in (1, -1):
+            w = self._table.per_cycle(direction, self._reference) ** 2
+            self._sxx[direction] = w
+            self._sxy[direction] = w
+        g = self._table.dc_gain
+        self._dc_sxx = 100.0 ** 2
+        self._dc_sxy = self._dc_sxx * g
+
+    def scale(self, direction):
+        """Return the fitted step scale of ``direction`` (clipped to a sane range)."""
+        r = self._sxy[direction] / self._sxx[direction]
+        return min(max(r, _SCALE_LIMITS[0]), _SCALE_LIMITS[1])
+
+    def predict(self, direction, amplitude, cycles):
+        """Return the expected displacement of a burst along ``direction`` [rad]."""
+        return self._table.displacement(direction, amplitude, cycles, self.scale(direction))
+
+    def per_cycle(self, direction, amplitude):
+        """Return the expected per-cycle step at ``amplitude`` in ``direction`` [rad]."""
+        return self.scale(direction) * self._table.per_cycle(direction, amplitude)
+
+    def update(self, direction, amplitude, cycles, observed):
+        """
+        Add one complete burst.
+
+        Parameters
+        ----------
+        direction : int
+            +1 or -1.
+        amplitude : float
+            [V].
+        cycles : int
+            N.
+        observed : float
+            Measured displacement along ``direction`` [rad].
+
+        """
+        x = self._table.per_cycle(direction, amplitude) * cycles
+        y = observed - self._table.start_offset(direction, amplitude)
+        self._sxx[direction] = _FORGET_STEP * self._sxx[direction] + x * x
+        self._sxy[direction] = _FORGET_STEP * self._sxy[direction] + x * y
+
+    @property
+    def dc_gain(self):
+        """Return the rotor angle per DC volt [rad/V] (model value refined by DC moves)."""
+        g = self._dc_sxy / self._dc_sxx
+        g0 = self._table.dc_gain
+        return min(max(g, 0.5 * g0), 2.0 * g0)
+
+    def update_dc(self, dv, dx):
+        """Add one DC move of ``dv`` [V] that moved the rotor by ``dx`` [rad]."""
+        self._dc_sxx = _FORGET_DC * self._dc_sxx + dv * dv
+        self._dc_sxy = _FORGET_DC * self._dc_sxy + dv * dx
+
+
+# ------------------------------------------------------------------------------ controller
+@dataclasses.dataclass(frozen=True)
+class ControllerStatus:
+    """
+    What the controller reports.
+
+    Attributes
+    ----------
+    state : str
+        One of :data:`STATES`.
+    target : float
+        Target [rad] (NaN when none).
+    position : float
+        Last measured joint angle [rad] (NaN before any).
+    error : float
+        ``target - position`` [rad] (NaN when either is missing).
+    steps_commanded : int
+        Sawtooth cycles commanded for the current move.
+    bursts : int
+        Bursts commanded for the current move.
+    progress : float
+        Distance covered towards the target since the move started [rad].
+    dc_level : float
+        DC hold commanded now [V] (0 when none).
+    step_forward, step_backward : float
+        Estimated per-cycle step at the coarse amplitude [rad].
+    elapsed : float
+        Plant time since the move started [s] (NaN when none).
+    message : str
+        Human-readable explanation of the state.
+    stamp : float
+        Plant time of the last sample [s] (NaN before any).
+
+    """
+
+    state: str
+    target: float
+    position: float
+    error: float
+    steps_commanded: int
+    bursts: int
+    progress: float
+    dc_level: float
+    step_forward: float
+    step_backward: float
+    elapsed: float
+    message: str
+    stamp: float
+
+
+@dataclasses.dataclass
+class _Pending:
+    """A command whose effect is awaited."""
+
+    kind: str  # 'burst', 'dc' or 'stop'
+    t_ready: float
+    t_grace: float
+    x_cmd: float
+    base: float = 0.0
+    direction: int = 1
+    amplitude: float = 0.0
+    cycles: int = 0
+    v_from: float = 0.0
+    v_to: float = 0.0
+
+
+class StepController:
+    """
+    Step-count position controller (see the module documentation for the strategy).
+
+    Feed it every joint sample with :meth:`update`; it returns the drive command to send, or
+    None. Time is the plant's (the sample stamps), so it runs the same in real and simulated
+    time.
+
+    Parameters
+    ----------
+    config : ControllerConfig, optional
+        Settings (default: :class:`ControllerConfig`).
+    table : StepTable, optional
+        Model-based step guess; default simulated from Table 2 for the coarse drive.
+
+    """
+
+    def __init__(self, config=None, table=None):
+        self._config = ControllerConfig() if config is None else config
+        if not isinstance(self._config, ControllerConfig):
+            raise TypeError('config must be a ControllerConfig')
+        if table is None:
+            table = StepTable.from_model(frequency=self._config.coarse_frequency,
+                                         duty=self._config.coarse_duty)
+        self._estimator = StepEstimator(table, self._config.coarse_amplitude)
+        self._state = IDLE
+        self._message = 'no target yet'
+        self._target = math.nan
+        self._t = math.nan
+        self._x = math.nan
+        self._window = collections.deque()
+        self._pending = None
+        self._phase = None
+        self._v_hold = 0.0
+        self._new_move = False
+        self._begin_move_counters()
+
+    # ------------------------------------------------------------------ settings
+    @property
+    def config(self):
+        """Get or set the :class:`ControllerConfig` (a new one applies at once)."""
+        return self._config
+
+    @config.setter
+    def config(self, config):
+        if not isinstance(config, ControllerConfig):
+            raise TypeError('config must be a ControllerConfig')
+        self._config = config
+
+    @property
+    def estimator(self):
+        """Return the :class:`StepEstimator` (step scales and DC gain learned so far)."""
+        return self._estimator
+
+    def set_table(self, table):
+        """Replace the model-based guess (e.g. after a change of the coarse drive)."""
+        self._estimator = StepEstimator(table, self._config.coarse_amplitude)
+
+    @property
+    def state(self):
+        """Return the state, one of :data:`STATES`."""
+        return self._state
+
+    @property
+    def target(self):
+        """Return the target [rad] (NaN when none)."""
+        return self._target
+
+    @property
+    def position(self):
+        """Return the last measured joint angle [rad] (NaN before any sample)."""
+        return self._x
+
+    @property
+    def dc_level(self):
+        """Return the DC level commanded now [V]."""
+        return self._v_hold
+
+    @property
+    def dc_window(self):
+        """Return the largest distance above the base that a DC hold reaches [rad]."""
+        return self._estimator.dc_gain * self._config.max_amplitude
+
+    def status(self):
+        """Return a :class:`ControllerStatus` snapshot."""
+        c = self._config
+        err = self._target - self._x
+        elapsed = (self._t - self._t_start) if math.isfinite(self._t_start) else math.nan
+        return ControllerStatus(
+            self._state, self._target, self._x, err, self._steps, self._bursts,
+            self._progress(), self._v_hold,
+            self._estimator.per_cycle(1, c.coarse_amplitude),
+            self._estimator.per_cycle(-1, c.coarse_amplitude), elapsed, self._message,
+            self._t)
+
+    # ------------------------------------------------------------------ commands
+    def check_target(self, target):
+        """
+        Validate a target.
+
+        Parameters
+        ----------
+        target : float
+            Joint angle [rad].
+
+        Returns
+        -------
+        float
+            The target.
+
+        Raises
+        ------
+        TargetError
+            If it is not finite or outside ``[soft_limit_lower, soft_limit_upper]``.
+
+        """
+        c = self._config
+        allowed = f'>= {c.soft_limit_lower:g} and <= {c.soft_limit_upper:g} rad (soft limits)'
+        try:
+            value = float(target)
+        except (TypeError, ValueError):
+            raise TargetError(target, allowed,
+                              f'target {target!r} is not a number: must be {allowed}') from None
+        if not math.isfinite(value):
+            raise TargetError(value, allowed, f'target {value!r} rad is not finite: must be '
+                              f'{allowed}')
+        if not c.soft_limit_lower <= value <= c.soft_limit_upper:
+            raise TargetError(value, allowed, f'target {value!r} rad is outside the soft limits'
+                              f' [{c.soft_limit_lower:g}, {c.soft_limit_upper:g}] rad '
+                              f'(parameters soft_limit_lower, soft_limit_upper): rejected')
+        return value
+
+    def set_target(self, target):
+        """
+        Start a move to ``target``, or retarget the running one at once.
+
+        A target within ``tolerance / 2`` of the present one during a move is ignored (a
+        streamed ``joint_command`` must not restart the move); after a stall, an error or a
+        stop the same target starts a new attempt.
+
+        Parameters
+        ----------
+        target : float
+            Joint angle [rad].
+
+        Returns
+        -------
+        DriveCommand or None
+            A stop to send now when a burst is running (the new plan follows at rest).
+
+        Raises
+        ------
+        TargetError
+            If the target is refused (the running move goes on unchanged).
+
+        """
+        value = self.check_target(target)
+        active = self._state in (MOVING, SETTLING, SETTLED)
+        if active and abs(value - self._target) <= 0.5 * self._config.tolerance:
+            return None
+        self._target = value
+        self._state = MOVING
+        self._message = f'moving to {value:.9g} rad'
+        self._begin_move_counters()
+        self._new_move = True
+        cmd = None
+        p = self._pending
+        if p is not None and p.kind == 'burst':
+            # cut the running burst at the end of its period, then plan from rest
+            cmd = STOP
+            self._pending = _Pending('stop', self._t + 1.0 / self._config.coarse_frequency
+                                     + self._config.command_latency, math.nan, self._x)
+        elif p is None:
+            self._phase = 'plan'
+        return cmd
+
+    def stop(self):
+        """
+        Stop driving now (0 V) and forget the target.
+
+        Returns
+        -------
+        DriveCommand
+            The stop command to send.
+
+        """
+        where = (f'stopped by request at {self._x:.9g} rad' if math.isfinite(self._x)
+                 else 'stopped by request (no position known)')
+        if math.isfinite(self._target):
+            where += f' (target {self._target:.9g} rad, error {self._target - self._x:.3g} rad)'
+        self._halt(IDLE, where)
+        self._target = math.nan
+        return STOP
+
+    def fault(self, message):
+        """
+        Stop driving because of a fault outside the controller (e.g. stale feedback).
+
+        Parameters
+        ----------
+        message : str
+            What went wrong.
+
+        Returns
+        -------
+        DriveCommand
+            The stop command to send.
+
+        """
+        self._halt(ERROR, message)
+        return STOP
+
+    def _halt(self, state, message):
+        self._state = state
+        self._message = message
+        self._pending = None
+        self._phase = None
+        self._v_hold = 0.0
+
+    # ------------------------------------------------------------------ feedback
+    def update(self, t, position):
+        """
+        Take one joint sample and decide.
+
+        Parameters
+        ----------
+        t : float
+            Plant time of the sample [s]; samples not later than the previous one are ignored.
+        position : float
+            Joint angle [rad].
+
+        Returns
+        -------
+        DriveCommand or None
+            The command to send now, if any.
+
+        """
+        t = float(t)
+        x = float(position)
+        if not (math.isfinite(t) and math.isfinite(x)):
+            if self._state in (MOVING, SETTLING, SETTLED):
+                return self.fault(f'non-finite joint sample (t={t!r} s, position={x!r} rad)')
+            return None
+        if math.isfinite(self._t) and t <= self._t:
+            return None
+        self._t, self._x = t, x
+        self._remember(t, x)
+        if self._state not in (MOVING, SETTLING, SETTLED):
+            return None
+        if self._new_move:
+            self._new_move = False
+            self._t_start = t
+            self._x_start = x
+        c = self._config
+        if self._state != SETTLED and t - self._t_start > c.move_timeout:
+            self._halt(ERROR, f'move timed out after {t - self._t_start:.3g} s (move_timeout '
+                       f'{c.move_timeout:g} s), error {self._target - x:.3g} rad')
+            return STOP
+        cmd = None
+        if self._pending is not None:
+            if self._regressing():
+                return self._abort_burst()
+            if not self._ready():
+                return None
+            cmd = self._evaluate()
+            if cmd is not None:
+                return cmd
+        if self._phase == 'hold':
+            cmd = self._hold()
+            if self._phase != 'plan':
+                return cmd
+        if self._phase == 'plan':
+            cmd = self._plan()
+        return cmd
+
+    def _remember(self, t, x):
+        w = self._window
+        w.append((t, x))
+        horizon = t - self._config.rest_time
+        while len(w) > 2 and w[1][0] <= horizon:
+            w.popleft()
+
+    def _at_rest(self):
+        w = self._window
+        if len(w) < 2 or w[-1][0] - w[0][0] < self._config.rest_time:
+            return False
+        xs = [x for _, x in w]
+        return max(xs) - min(xs) <= self._config.rest_band
+
+    def _ready(self):
+        p = self._pending
+        t = self._t
+        if t < p.t_ready:
+            return False
+        if (p.kind == 'burst' and t < p.t_grace
+                and abs(self._x - p.x_cmd) <= self._config.rest_band):
+            return False  # the burst has not visibly started: the command may still be on its way
+        return self._at_rest() or t >= p.t_ready + _REST_TIMEOUT
+
+    def _regressing(self):
+        p = self._pending
+        if p.kind != 'burst':
+            return False
+        # Inside a cycle the rotor swings by up to the stator twist around its path; a rotor
+        # farther back than that plus two steps is being dragged backwards by an overload.
+        c = self._config
+        limit = (self._estimator.dc_gain * c.max_amplitude
+                 + 2.0 * self._estimator.table.per_cycle(p.direction, c.coarse_amplitude))
+        return p.direction * (self._x - p.base) < -limit
+
+    def _abort_burst(self):
+        p = self._pending
+        c = self._config
+        self._no_progress += 1
+        self._cap = max(1, self._cap // _BURST_GROWTH)
+        moved = p.direction * (self._x - p.base)
+        if self._no_progress >= c.stall_bursts:
+            self._halt(STALLED, self._stall_message(
+                f'burst of {p.cycles} cycles cut after moving {moved:.3g} rad backwards'))
+            return STOP
+        self._pending = _Pending('stop', self._t + 1.0 / c.coarse_frequency + c.command_latency,
+                                 math.nan, self._x)
+        self._message = (f'burst {self._bursts} cut: the rotor went {moved:.3g} rad the wrong '
+                         f'way (overload?)')
+        return STOP
+
+    def _stall_message(self, last):
+        return (f'stalled: {self._no_progress} bursts in a row without progress ({last}); '
+                f'progress {self._progress():.6g} rad, error {self._target - self._x:.3g} rad')
+
+    def _evaluate(self):
+        p = self._pending
+        self._pending = None
+        self._phase = 'plan'
+        c = self._config
+        if p.kind == 'dc':
+            dv = p.v_to - p.v_from
+            if abs(dv) >= _DC_LEARN_MIN_V:
+                self._estimator.update_dc(dv, self._x - p.x_cmd)
+            return None
+        if p.kind != 'burst':
+            return None
+        observed = p.direction * (self._x - p.base)
+        predicted = self._estimator.predict(p.direction, p.amplitude, p.cycles)
+        nominal = self._estimator.table.displacement(p.direction, p.amplitude, p.cycles)
+        self._estimator.update(p.direction, p.amplitude, p.cycles, observed)
+        if observed < c.stall_progress * nominal:
+            self._no_progress += 1
+            self._cap = max(1, self._cap // _BURST_GROWTH)
+            if self._no_progress >= c.stall_bursts:
+                self._halt(STALLED, self._stall_message(
+                    f'last burst of {p.cycles} cycles moved {observed:.3g} rad, '
+                    f'{nominal:.3g} rad expected unloaded'))
+                return STOP
+        else:
+            self._no_progress = 0
+            if predicted > 0 and _CONSISTENT[0] <= observed / predicted <= _CONSISTENT[1]:
+                self._cap = min(c.max_burst_cycles, self._cap * _BURST_GROWTH)
+        return None
+
+    def _hold(self):
+        c = self._config
+        err = self._target - self._x
+        if abs(err) <= c.tolerance:
+            if self._state == SETTLING and self._t - self._t_in >= c.settle_time:
+                self._state = SETTLED
+                self._message = (f'settled at {self._x:.9g} rad, error {err:.3g} rad, after '
+                                 f'{self._t - self._t_start:.4g} s')
+            return None
+        self._state = SETTLING
+        self._message = f'left the window (error {err:.3g} rad): correcting'
+        self._phase = 'plan'
+        return None
+
+    # ------------------------------------------------------------------ planning
+    def _plan(self):
+        c = self._config
+        x = self._x
+        err = self._target - x
+        if abs(err) <= c.tolerance:
+            self._phase = 'hold'
+            self._t_in = self._t
+            if self._state == MOVING:
+                self._state = SETTLING
+                self._message = f'inside the window (error {err:.3g} rad): settling'
+            return None
+        gain = self._estimator.dc_gain
+        if self._v_hold > 0.0:
+            v_new = self._v_hold + err / gain
+            if 0.0 <= v_new <= c.max_amplitude:
+                return self._send_dc(v_new)
+        base = x - gain * self._v_hold
+        gap = self._target - base
+        window = gain * c.max_amplitude
+        if 0.0 < gap <= window:
+            return self._send_dc(gap / gain)
+        distance = gap - _WINDOW_AIM * window
+        direction = 1 if distance > 0 else -1
+        cycles, amplitude = self._choose_burst(direction, abs(distance))
+        return self._send_burst(direction, amplitude, cycles, base)
+
+    def _choose_burst(self, direction, distance):
+        c = self._config
+        est = self._estimator
+        v_c = c.coarse_amplitude
+        if distance <= est.predict(direction, v_c, 1):
+            # near: one cycle at the amplitude whose predicted step covers the distance
+            grid = np.linspace(c.min_amplitude, v_c, 97)
+            pred = np.array([est.predict(direction, v, 1) for v in grid])
+            return 1, float(grid[int(np.argmin(np.abs(pred - distance)))])
+        step = est.per_cycle(direction, v_c)
+        exact = (distance - est.table.start_offset(direction, v_c)) / step
+        if exact > _LONG_BURST:
+            cycles = int(math.floor(exact * (1.0 - _APPROACH_MARGIN)))
+        else:
+            cycles = int(round(exact))
+        return max(1, min(cycles, self._cap)), v_c
+
+    def _send_dc(self, level):
+        c = self._config
+        level = min(max(level, 0.0), c.max_amplitude)
+        ramp = abs(level - self._v_hold) / c.dc_slew_rate
+        self._pending = _Pending('dc', self._t + ramp + c.command_latency, math.nan, self._x,
+                                 v_from=self._v_hold, v_to=level)
+        self._v_hold = level
+        self._phase = None
+        self._state = SETTLING
+        self._message = (f'finishing with a DC hold at {level:.4g} V (error '
+                         f'{self._target - self._x:.3g} rad)')
+        return DriveCommand(level, 0.0, 0.0, 1, 0)
+
+    def _send_burst(self, direction, amplitude, cycles, base):
+        c = self._config
+        f = c.coarse_frequency
+        duration = self._v_hold / c.dc_slew_rate + cycles / f
+        t_ready = self._t + duration + c.command_latency
+        self._pending = _Pending('burst', t_ready, t_ready + 2.0 * c.command_latency, self._x,
+                                 base, direction, amplitude, cycles)
+        self._v_hold = 0.0
+        self._phase = None
+        self._state = MOVING
+        self._steps += cycles
+        self._bursts += 1
+        self._message = (f'burst {self._bursts}: {cycles} cycles at {amplitude:.4g} V '
+                         f'{"forward" if direction > 0 else "backward"} (error '
+                         f'{self._target - self._x:.3g} rad)')
+        return DriveCommand(amplitude, f, c.coarse_duty, direction, cycles)
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _begin_move_counters(self):
+        self._steps = 0
+        self._bursts = 0
+        self._no_progress = 0
+        self._cap = self._config.first_burst_cycles
+        self._t_start = math.nan
+        self._x_start = math.nan
+        self._t_in = math.nan
+
+    def _progress(self):
+        if not (math.isfinite(self._x_start) and math.isfinite(self._target)):
+            return 0.0
+        sign = 1.0 if self._target >= self._x_start else -1.0
+        return sign * (self._x - self._x_start)
+
+
+# ------------------------------------------------------------------------------ offline loop
+@dataclasses.dataclass
+class LoopResult:
+    """
+    Samples of :func:`run_closed_loop`.
+
+    Attributes
+    ----------
+    t, position : numpy.ndarray
+        Sample times [s] and joint angles [rad].
+    states : list of str
+        Controller state after each sample.
+    commands : list of tuple
+        ``(t, DriveCommand)`` in the order sent.
+
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    states: list
+    commands: list
+
+
+def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.0,
+                    stop_when=None):
+    """
+    Close the loop between a :class:`StepController` and a :class:`MotorModel` offline.
+
+    The model is sampled every ``sample_period`` like a driver publishing joint states; a
+    command decided on a sample reaches the model ``latency`` later.
+
+    Parameters
+    ----------
+    controller : StepController
+        The controller (give it a target first).
+    model : MotorModel
+        The plant.
+    duration : float
+        Simulated time to run [s].
+    sample_period : float
+        Joint sample period [s].
+    latency : float
+        Command transport delay [s] (>= 0, < sample_period).
+    stop_when : callable, optional
+        ``stop_when(controller) -> bool``, checked after each sample.
+
+    Returns
+    -------
+    LoopResult
+        The samples.
+
+    """
+    if not 0.0 <= latency < sample_period:
+        raise ValueError(f'latency = {latency!r} s must be >= 0 and < sample_period '
+                         f'{sample_period!r} s')
+    t0 = model.time
+    n = int(math.ceil(duration / sample_period))
+    ts, xs, states, commands = [], [], [], []
+    cmd = None
+    for k in range(1, n + 1):
+        t = t0 + k * sample_period
+        if cmd is not None:
+            if latency > 0.0:
+                model.advance(model.time + latency)
+            model.command(cmd)
+            cmd = None
+        model.advance(t)
+        x = float(model.state[2])
+        cmd = controller.update(t, x)
+        if cmd is not None:
+            commands.append((t, cmd))
+        ts.append(t)
+        xs.append(x)
+        states.append(controller.state)
+        if stop_when is not None and stop_when(controller):
+            break
+    if cmd is not None:
+        model.command(cmd)
+    return LoopResult(np.array(ts), np.array(xs), states, commands)

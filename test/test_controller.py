@@ -1,0 +1,345 @@
+"""
+Tests of the step-count controller class, in closed loop with the real physics (no ROS).
+
+The plant is :class:`~piezo_motor_ros.model.MotorModel` (fast backend, Table 2), sampled every
+2 ms like the sim node's 500 Hz joint states, with commands reaching it 1 ms after the sample
+that caused them. All times below are simulated time.
+
+Time bound of a move (the derivation the settle-time assertions use)
+--------------------------------------------------------------------
+A move of distance D with a mean step s per cycle at frequency f needs about D / s cycles, so
+the drive runs ``D / (s f)`` seconds. Each burst is followed by a wait of at most
+``command_latency + rest_time + 2 sample periods`` before it is evaluated. The burst limit
+starts at ``first_burst_cycles`` (50) and grows four-fold, so ``n`` cycles take at most
+``ceil(log4(3 n / 50 + 1))`` capped bursts, plus 3 for the short approach (3 % margin), one
+fine cycle and a spare. The DC finish ramps at most ``max_amplitude / dc_slew_rate`` (64 ms)
+twice (first level and one correction), each with the same wait, and then the error must stay
+in the window for ``settle_time``. The bound is that sum with 50 % margin on the drive time.
+"""
+
+import dataclasses
+import math
+
+from piezo_motor_ros import controller as ctl
+from piezo_motor_ros.drive import DriveCommand
+from piezo_motor_ros.experiments import find_stall_torque, measure_step
+from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.params import default_params, ParameterError
+import pytest
+
+SAMPLE = 0.002
+LATENCY = 0.001
+TOL = 2e-6
+CONFIG = ctl.ControllerConfig(command_latency=0.004)
+DONE = (ctl.SETTLED, ctl.STALLED, ctl.ERROR)
+
+
+@pytest.fixture(scope='module')
+def table():
+    """Model-based step table for the default coarse drive (480 V, 1 kHz, duty 0)."""
+    return ctl.StepTable.from_model(frequency=CONFIG.coarse_frequency, duty=CONFIG.coarse_duty)
+
+
+@pytest.fixture(scope='module')
+def stall_torque():
+    """Load [N·m] at which the coarse drive's forward step falls to zero."""
+    return find_stall_torque(CONFIG.coarse_amplitude, CONFIG.coarse_frequency,
+                             tolerance=1e-7).stall_torque
+
+
+def mean_step(direction, load=0.0):
+    """Mean per-cycle step of the coarse drive [rad], magnitude along ``direction``."""
+    m = measure_step(CONFIG.coarse_amplitude, CONFIG.coarse_frequency, CONFIG.coarse_duty,
+                     direction, cycles=20, load_torque=load)
+    return direction * m.mean_step
+
+
+def time_bound(distance, step, config=CONFIG):
+    """Upper bound of the simulated time to settle a move (module docstring)."""
+    n = max(distance / step, 1.0)
+    capped = math.ceil(math.log(3.0 * n / config.first_burst_cycles + 1.0, 4.0))
+    bursts = capped + 3
+    wait = config.command_latency + config.rest_time + 2 * SAMPLE
+    drive = 1.5 * n / config.coarse_frequency
+    dc = 2 * (config.max_amplitude / config.dc_slew_rate + wait)
+    return drive + bursts * wait + dc + config.settle_time + 2 * SAMPLE
+
+
+def make(table, load=0.0, config=CONFIG):
+    controller = ctl.StepController(config, table)
+    model = MotorModel()
+    model.load_torque = load
+    # the load settles the bristles before the move starts
+    model.advance(0.01)
+    return controller, model
+
+
+def move(controller, model, target, duration=10.0):
+    start = float(model.state[2])
+    assert controller.set_target(start + target) is None
+    result = ctl.run_closed_loop(controller, model, duration, SAMPLE, LATENCY,
+                                 stop_when=lambda c: c.state in DONE)
+    return start, result
+
+
+# ------------------------------------------------------------------------------ settings
+def test_config_defaults_match_the_issue():
+    c = ctl.ControllerConfig()
+    assert c.tolerance == 2e-6
+    assert c.coarse_amplitude == 480.0 and c.coarse_duty == 0.0
+    assert set(ctl.CONFIG_SPECS) == set(c.to_dict())
+
+
+@pytest.mark.parametrize('name, value', [
+    ('tolerance', 0.0), ('tolerance', math.nan), ('settle_time', -1.0),
+    ('coarse_duty', 1.5), ('stall_bursts', 2.5), ('stall_bursts', True),
+    ('max_frequency', 'fast'),
+])
+def test_config_rejects_bad_values_naming_field_value_and_range(name, value):
+    with pytest.raises(ParameterError) as err:
+        ctl.ControllerConfig(**{name: value})
+    assert err.value.name == name
+    assert name in str(err.value)
+    assert ctl.CONFIG_SPECS[name].allowed() in str(err.value)
+
+
+@pytest.mark.parametrize('changes', [
+    {'min_amplitude': 500.0}, {'coarse_amplitude': 700.0},
+    {'coarse_frequency': 3000.0}, {'first_burst_cycles': 5000},
+    {'soft_limit_lower': 1.0, 'soft_limit_upper': 0.5},
+])
+def test_config_rejects_inconsistent_settings(changes):
+    with pytest.raises(ParameterError) as err:
+        ctl.ControllerConfig(**changes)
+    for name in changes:
+        assert name in err.value.name
+
+
+# ------------------------------------------------------------------------------ step model
+def test_step_table_agrees_with_the_measured_mean_step(table):
+    for direction in (1, -1):
+        measured = mean_step(direction)
+        assert table.per_cycle(direction, 480.0) == pytest.approx(measured, rel=0.01)
+    p = default_params()
+    assert table.dc_gain == pytest.approx(p.delta / p.k_theta, rel=1e-12)
+    # the forward burst's first cycle goes farther, the backward one's less far, by the same
+    assert table.start_offset(1, 480.0) > 0.0
+    assert table.start_offset(-1, 480.0) == pytest.approx(-table.start_offset(1, 480.0),
+                                                          rel=0.05)
+
+
+def test_step_table_predicts_a_burst_of_the_model(table):
+    model = MotorModel()
+    model.command(DriveCommand(300.0, 1000.0, 0.0, -1, 7))
+    model.advance(0.015)
+    predicted = table.displacement(-1, 300.0, 7)
+    assert -model.state[2] == pytest.approx(predicted, rel=0.02)
+
+
+def test_estimator_starts_at_the_model_and_fits_the_scale(table):
+    est = ctl.StepEstimator(table, 480.0)
+    assert est.scale(1) == pytest.approx(1.0)
+    assert est.dc_gain == pytest.approx(table.dc_gain)
+    # bursts that move 0.6 of the model's per-cycle step (exact offset): least squares with
+    # forgetting converges to 0.6, weighted by the cycles
+    for n in (50, 200, 1):
+        observed = table.displacement(1, 480.0, n, scale=0.6)
+        est.update(1, 480.0, n, observed)
+    assert est.scale(1) == pytest.approx(0.6, abs=1e-3)
+    assert est.scale(-1) == pytest.approx(1.0)
+    s = table.per_cycle(1, 480.0)
+    w0 = s * s
+    sxx = 0.3 * (0.3 * (0.3 * w0 + (50 * s) ** 2) + (200 * s) ** 2) + s * s
+    sxy = 0.3 * (0.3 * (0.3 * w0 + 0.6 * (50 * s) ** 2) + 0.6 * (200 * s) ** 2) + 0.6 * s * s
+    assert est.scale(1) == pytest.approx(sxy / sxx, rel=1e-9)
+    est.update(-1, 480.0, 10, -1.0)
+    assert est.scale(-1) == ctl._SCALE_LIMITS[0]
+
+
+# ------------------------------------------------------------------------------ moves
+@pytest.mark.parametrize('distance', [0.1, -0.05, 1e-4])
+def test_moves_settle_inside_tolerance_in_time(table, distance):
+    controller, model = make(table)
+    start, result = move(controller, model, distance)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert abs(status.error) <= TOL
+    assert abs(model.state[2] - (start + distance)) <= TOL
+    direction = 1 if distance > 0 else -1
+    step = mean_step(direction)
+    assert status.elapsed <= time_bound(abs(distance), step)
+    ideal = abs(distance) / step
+    # steps commanded vs the ideal count: whole cycles to reach the DC window, never more
+    # than a handful beyond distance / step
+    assert status.steps_commanded <= ideal + 5
+    assert status.steps_commanded >= ideal - 3
+
+
+def test_a_move_inside_the_dc_window_uses_no_step(table):
+    controller, model = make(table)
+    start, _ = move(controller, model, 1e-4)
+    status = controller.status()
+    assert status.steps_commanded == 0
+    # a DC hold settles it: 1e-4 rad is 92 V at 1.0855e-6 rad/V
+    assert status.dc_level == pytest.approx(1e-4 / table.dc_gain, rel=1e-3)
+    assert model.drive.mode == 'dc'
+
+
+def test_settles_finer_than_one_step(table):
+    # a target a third of a step past a grid of whole steps: only the DC finish reaches it
+    controller, model = make(table)
+    step = table.per_cycle(1, 480.0)
+    start, _ = move(controller, model, 20.33 * step)
+    assert controller.state == ctl.SETTLED
+    assert abs(controller.status().error) <= TOL
+    assert 0.0 < controller.dc_level <= CONFIG.max_amplitude
+
+
+@pytest.mark.parametrize('distance', [0.1, -0.05, 1e-4])
+def test_moves_settle_at_half_the_stall_torque(table, stall_torque, distance):
+    load = 0.5 * stall_torque
+    controller, model = make(table, load)
+    start, _ = move(controller, model, distance)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert abs(model.state[2] - (start + distance)) <= TOL
+    direction = 1 if distance > 0 else -1
+    assert status.elapsed <= time_bound(abs(distance), mean_step(direction, load))
+
+
+def test_estimator_learns_the_loaded_steps(table, stall_torque):
+    load = 0.5 * stall_torque
+    controller, model = make(table, load)
+    move(controller, model, 0.1)
+    fwd = controller.status().step_forward
+    assert fwd == pytest.approx(mean_step(1, load), rel=0.05)
+    move(controller, model, -0.1)
+    bwd = controller.status().step_backward
+    assert bwd == pytest.approx(mean_step(-1, load), rel=0.05)
+    # a load opposing forward motion shrinks the forward step and grows the backward one
+    assert fwd < table.per_cycle(1, 480.0) < bwd
+
+
+@pytest.mark.parametrize('factor', [1.3, 5.0])
+def test_above_the_stall_torque_it_stalls_and_stops(table, stall_torque, factor):
+    controller, model = make(table, factor * stall_torque)
+    start, result = move(controller, model, 0.1, duration=5.0)
+    status = controller.status()
+    assert status.state == ctl.STALLED, status.message
+    assert status.bursts == CONFIG.stall_bursts
+    assert 'progress' in status.message
+    assert result.commands[-1][1] == ctl.STOP
+    assert status.elapsed < 5.0
+    # the drive is off: after the last period and the ramp the model idles and nothing moves
+    tail = ctl.run_closed_loop(controller, model, 0.1, SAMPLE)
+    assert model.drive.mode == 'idle'
+    assert not tail.commands
+    assert status.progress < 0.0
+    # (the loaded bristles still creep by picoradians)
+    assert tail.position.max() - tail.position.min() <= 1e-9
+
+
+def test_retarget_mid_move_cuts_the_burst_at_once(table):
+    controller, model = make(table)
+    controller.set_target(0.1)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE, LATENCY)
+    assert controller.state == ctl.MOVING
+    here = float(model.state[2])
+    cmd = controller.set_target(0.01)
+    assert cmd == ctl.STOP
+    model.command(cmd)
+    result = ctl.run_closed_loop(controller, model, 5.0, SAMPLE, LATENCY,
+                                 stop_when=lambda c: c.state in DONE)
+    assert controller.state == ctl.SETTLED
+    assert abs(model.state[2] - 0.01) <= TOL
+    # the cut burst ran at most its running period on: less than the stator swing plus 2 steps
+    assert result.position.max() - here <= table.dc_gain * 640.0 + 2 * table.per_cycle(1, 480)
+    assert controller.status().steps_commanded <= (here - 0.01) / mean_step(-1) + 5
+
+
+def test_repeated_target_does_not_restart_the_move(table):
+    controller, model = make(table)
+    controller.set_target(0.01)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE)
+    bursts = controller.status().bursts
+    assert controller.set_target(0.01 + 0.4 * TOL) is None
+    assert controller.status().bursts == bursts
+    assert controller.target == 0.01
+
+
+def test_stop_request_stops_and_reports_where(table):
+    controller, model = make(table)
+    controller.set_target(0.1)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE)
+    cmd = controller.stop()
+    assert cmd == ctl.STOP
+    assert controller.state == ctl.IDLE
+    status = controller.status()
+    assert f'{status.position:.9g}' in status.message
+    model.command(cmd)
+    result = ctl.run_closed_loop(controller, model, 0.05, SAMPLE)
+    assert not result.commands
+    assert model.drive.mode == 'idle'
+    # within one period (1 ms) of the request the rotor is where it stays
+    assert result.position[2:].max() - result.position[2:].min() <= 1e-12
+
+
+def test_target_outside_the_soft_limits_is_rejected_and_the_move_goes_on(table):
+    config = dataclasses.replace(CONFIG, soft_limit_lower=-0.2, soft_limit_upper=0.2)
+    controller, model = make(table, config=config)
+    controller.set_target(0.05)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE)
+    for bad in (0.25, -1.0, math.inf, math.nan):
+        with pytest.raises(ctl.TargetError) as err:
+            controller.set_target(bad)
+        assert 'target' in str(err.value)
+        if math.isfinite(bad):
+            assert 'soft limits' in str(err.value) and '[-0.2, 0.2]' in str(err.value)
+    assert controller.target == 0.05
+    ctl.run_closed_loop(controller, model, 2.0, SAMPLE, stop_when=lambda c: c.state in DONE)
+    assert controller.state == ctl.SETTLED
+    assert abs(model.state[2] - 0.05) <= TOL
+
+
+def test_fault_stops_the_drive_and_reports_error(table):
+    controller, model = make(table)
+    controller.set_target(0.05)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE)
+    assert controller.fault('joint_states stale for 0.5 s') == ctl.STOP
+    assert controller.state == ctl.ERROR
+    assert 'stale' in controller.status().message
+    # no more commands until a new target
+    result = ctl.run_closed_loop(controller, model, 0.05, SAMPLE)
+    assert not result.commands
+
+
+def test_non_finite_feedback_is_a_fault(table):
+    controller, model = make(table)
+    controller.set_target(0.05)
+    controller.update(0.01, 0.0)
+    assert controller.update(0.012, math.nan) == ctl.STOP
+    assert controller.state == ctl.ERROR
+
+
+def test_move_timeout_reports_error(table, stall_torque):
+    # the load just below stall leaves a forward step too small to arrive within 0.2 s
+    config = dataclasses.replace(CONFIG, move_timeout=0.2)
+    controller, model = make(table, 0.9 * stall_torque, config=config)
+    move(controller, model, 0.1, duration=1.0)
+    assert controller.state == ctl.ERROR
+    assert 'timed out' in controller.status().message
+
+
+def test_settled_hold_corrects_a_disturbance(table):
+    controller, model = make(table)
+    start, result = move(controller, model, 0.003)
+    assert controller.state == ctl.SETTLED
+    level = controller.dc_level
+    # the reading jumps 5e-6 rad forward (a knock, a sensor re-zero): the held move corrects
+    # the DC level by the error over the DC gain
+    t = result.t[-1] + SAMPLE
+    x = float(model.state[2]) + 5e-6
+    cmd = controller.update(t, x)
+    assert controller.state == ctl.SETTLING
+    assert cmd.frequency == 0.0
+    assert cmd.amplitude == pytest.approx(level - 5e-6 / controller.estimator.dc_gain, rel=1e-9)
