@@ -1,20 +1,26 @@
 """
 Helpers for tests that run real rclpy nodes over real DDS (no mocks).
 
-Everything spins in the test's own thread through one `Graph` (a ``SingleThreadedExecutor``
-on the test's private ``rclpy.Context``), so a test reads node state between spins without
-races. Waits take a deadline and return False on time-out; they never assert on speed.
+The nodes under test spin in the test's own thread through one `Graph` (a
+``SingleThreadedExecutor`` on the test's private ``rclpy.Context``), so a test reads their
+state between spins without races. Probe nodes that only listen can spin in a background
+thread instead (:meth:`Graph.add_background`): an rclpy executor takes one message per
+subscription per wake-up, so a listener sharing the thread with a node whose timer is always
+ready (a simulation running as fast as it can) would fall behind and lose messages from its
+keep-last history; in a thread of its own it drains its queue, as a separate process would.
+Waits take a deadline and return False on time-out; they never assert on speed.
 
 Use with the ``rclpy_context`` fixture of conftest.py::
 
     graph = Graph(rclpy_context)
     node = graph.add(SimNode(context=rclpy_context, parameter_overrides=[...]))
-    probe = graph.add(rclpy.node.Node('probe', context=rclpy_context))
+    probe = graph.add_background(rclpy.node.Node('probe', context=rclpy_context))
     states = Recorder(probe, JointState, '/joint_states')
     assert graph.spin_until(lambda: len(states.msgs) >= 10, timeout=10.0)
     graph.close()
 """
 
+import threading
 import time
 
 from rclpy.executors import SingleThreadedExecutor
@@ -96,6 +102,10 @@ class Graph:
         self.context = context
         self.executor = SingleThreadedExecutor(context=context)
         self._nodes = []
+        self._background = None
+        self._background_nodes = []
+        self._stop = threading.Event()
+        self._thread = None
 
     def add(self, node):
         """
@@ -115,6 +125,33 @@ class Graph:
         self.executor.add_node(node)
         self._nodes.append(node)
         return node
+
+    def add_background(self, node):
+        """
+        Add a node that spins in a background thread (for listeners; see the module notes).
+
+        Parameters
+        ----------
+        node : rclpy.node.Node
+            A node created on this graph's context.
+
+        Returns
+        -------
+        rclpy.node.Node
+            The same node, for chaining.
+
+        """
+        if self._background is None:
+            self._background = SingleThreadedExecutor(context=self.context)
+            self._thread = threading.Thread(target=self._spin_background, daemon=True)
+            self._thread.start()
+        self._background.add_node(node)
+        self._background_nodes.append(node)
+        return node
+
+    def _spin_background(self):
+        while not self._stop.is_set() and self.context.ok():
+            self._background.spin_once(timeout_sec=0.01)
 
     def remove(self, node):
         """
@@ -233,7 +270,15 @@ class Graph:
         return self.spin_until(lambda: publisher.get_subscription_count() >= count, timeout)
 
     def close(self):
-        """Destroy every node still in the graph and shut the executor down."""
+        """Destroy every node still in the graph and shut the executors down."""
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join(timeout=5.0)
+            for node in self._background_nodes:
+                self._background.remove_node(node)
+                node.destroy_node()
+            self._background.shutdown(timeout_sec=1.0)
+            self._background_nodes.clear()
         for node in list(self._nodes):
             self.executor.remove_node(node)
             node.destroy_node()

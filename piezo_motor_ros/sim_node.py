@@ -1,0 +1,874 @@
+r"""
+``sim_node``: the simulated stick-slip motor as a real-time ROS 2 device.
+
+What a user types::
+
+    ros2 run piezo_motor_ros sim_node --ros-args --params-file config/motor.yaml
+    ros2 run piezo_motor_ros sim_node --ros-args -r __ns:=/axis1 -p time_mode:=sim \\
+        -p real_time_factor:=0.0
+    ros2 topic pub --once drive std_msgs/msg/Float64MultiArray "{data: [480.0, 100.0, 0.0, 1.0]}"
+    ros2 topic pub --once drive std_msgs/msg/Float64MultiArray \\
+        "{data: [480.0, 100.0, 0.0, -1.0, 50.0]}"            # a burst of 50 steps backwards
+    ros2 topic pub --once drive std_msgs/msg/Float64MultiArray "{data: [0.0, 0.0, 0.0, 1.0]}"
+    ros2 topic pub --once load_torque std_msgs/msg/Float64 "{data: 1.0e-4}"
+    ros2 param set /sim_node sigma1_velocity_dependent true
+    ros2 param set /sim_node publish_rate 2000.0
+    ros2 service call /sim_node/enable std_srvs/srv/SetBool "{data: false}"
+    ros2 service call /sim_node/reset std_srvs/srv/Trigger
+    ros2 topic echo /diagnostics
+
+Interfaces (relative names, so ``-r __ns:=/axis1`` and remaps work)
+---------------------------------------------------------------------
+Subscribed (QoS: best effort, keep last 100, volatile; this matches reliable and best-effort
+publishers alike, per REP 2003 for sensor-style inputs):
+
+* ``drive`` (``std_msgs/msg/Float64MultiArray``): ``[amplitude_V, frequency_Hz, duty,
+  direction(, cycles)]``, the physics core's :class:`~piezo_motor_ros.drive.DriveCommand`:
+  amplitude 0 stops (0 V), frequency 0 holds a DC level, cycles 0 runs continuously. A new
+  command takes effect at the end of the running sawtooth period.
+* ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion.
+
+Published (QoS: reliable, volatile, keep last; depths 200 for ``joint_states``, 100 for
+``vibrometer``, 10 for ``/diagnostics`` and ``/clock``; the depth and reliability of
+``joint_states`` and ``vibrometer`` can be overridden with the standard ``qos_overrides.``
+parameters, e.g. ``-p "qos_overrides./vibrometer.publisher.depth:=1000"``). To record
+everything, ``ros2 bag record`` (reliable by default when the publisher is) captures these at
+full rate:
+
+* ``joint_states`` (``sensor_msgs/msg/JointState``) at ``publish_rate``, one message per sample,
+  stamped with the simulated time of that sample. Two joints: ``<joint_name>`` (the rotor:
+  position [rad], velocity [rad/s], effort = friction torque on the rotor [N·m]) and
+  ``<joint_name>_stator`` (the stator's twist: angle [rad], velocity [rad/s], effort = the
+  piezo drive torque delta * V [N·m], which also tells the drive voltage).
+* ``vibrometer`` (``std_msgs/msg/Float64MultiArray``): the LDV signal in chunks, one per
+  simulation batch; layout, model and reasons in :mod:`piezo_motor_ros.vibrometer`, decode
+  with :func:`piezo_motor_ros.vibrometer.decode_chunks`.
+* ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``) at 1 Hz of wall time: one status
+  named ``<node fully qualified name>: motor`` with achieved real-time factor, lag behind wall
+  time, overruns, rejected commands per kind, integrator errors, the active and last valid
+  drive, drive mode, regime, enabled, load and simulated time.
+* ``/clock`` (``rosgraph_msgs/msg/Clock``) only in ``time_mode: sim``, once per batch.
+
+Services: ``~/reset`` (``std_srvs/srv/Trigger``: motor at rest at angle 0, drive idle, time goes
+on; the vibrometer re-zeroes without a spike) and ``~/enable`` (``std_srvs/srv/SetBool``: output
+stage on/off; off ramps to 0 V and holds it, and drive commands are rejected until on again).
+
+Parameters
+----------
+Every model parameter of :data:`piezo_motor_ros.params.PARAMETER_SPECS` under its schema name
+(descriptor with unit and range; may change while running, validated as a whole with
+:meth:`MotorParams.replace`, e.g. t_coulomb <= t_static, and max_voltage may not drop below
+the amplitude of the active or pending drive). Node parameters: :data:`NODE_PARAMETERS`; the
+read-only ones (set at start-up only) are ``joint_name``, ``time_mode``, ``max_frequency``,
+``load_torque`` (the start-up load; change it on the ``load_torque`` topic), ``drive.*`` (the
+start-up drive; change it on the ``drive`` topic), ``vibrometer.sample_rate``, ``.radius``,
+``.bandwidth``, ``.seed`` and ``integrator.batch_rate``. Changeable: ``publish_rate``,
+``real_time_factor``, ``dc_slew_rate``, ``vibrometer.noise_density``, ``integrator.max_step``
+and the model. Floating-point parameters also accept integer values (``ros2 param set ...
+publish_rate 1000`` works). A set of changes is checked in the pre-set hook (counted and
+logged on rejection), checked again in ``add_on_set_parameters_callback`` and applied in
+``add_post_set_parameters_callback`` between two simulation batches, so it is atomic.
+
+Time
+----
+``time_mode: wall``: simulated time 0 is the wall time (system clock) of the first batch; a
+steady-clock timer at ``integrator.batch_rate`` advances the model to "now" in one batch (at
+most five batch periods per callback, so the node stays responsive). Each sample is stamped
+with its own simulated time; when the model cannot keep up, simulated time falls behind wall
+time and the stamps say so (never a stamp for a time that was not simulated): diagnostics show
+the lag and the overruns (callbacks that took longer than their period), and a throttled
+warning is logged. ``real_time_factor`` is ignored in wall mode.
+
+``time_mode: sim``: simulated time starts at 0 and advances in fixed batches of
+1 / ``integrator.batch_rate``, paced at ``real_time_factor`` (0 = as fast as possible);
+``/clock`` is published after every batch, so nodes with ``use_sim_time`` follow. The batch grid
+is fixed, so a run with the same parameters and start-up drive is reproducible bit for bit;
+commands from topics apply at the next batch boundary.
+
+Bad input
+---------
+A malformed drive (wrong length, non-finite, out of range), a non-finite load torque or a
+rejected parameter set is logged as a warning naming the field, the value and the allowed range,
+counted in diagnostics, and ignored: the motor keeps its last valid command. If the integrator
+raises, the model is left unchanged; the error is logged and counted, the drive is stopped
+(ramp to 0 V), and after three failures in a row the motor is reset to rest. No non-finite value
+is ever published.
+
+"""
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
+from piezo_motor_ros import fast, regime
+from piezo_motor_ros.drive import DriveCommand, DriveError
+from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MotorModel
+from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
+from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions
+from rclpy.utilities import remove_ros_args
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+_NS_PER_S = 1_000_000_000
+_INT32_MAX = 2 ** 31 - 1
+#: Longest advance of one wall-mode timer callback, in batch periods.
+MAX_BATCHES_PER_CALLBACK = 5
+#: Integrator failures in a row after which the motor is reset to rest.
+RESET_AFTER_FAILURES = 3
+
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                         reliability=ReliabilityPolicy.BEST_EFFORT,
+                         durability=DurabilityPolicy.VOLATILE)
+
+
+def _reliable(depth):
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclasses.dataclass(frozen=True)
+class NodeParameter:
+    """
+    Schema of one node parameter.
+
+    ``default`` fixes the type (str, float, int); floats accept ints. ``minimum`` and
+    ``maximum`` are inclusive unless ``min_exclusive``; ``choices`` restricts strings.
+    """
+
+    name: str
+    default: object
+    unit: str
+    description: str
+    minimum: float = None
+    maximum: float = None
+    read_only: bool = False
+    min_exclusive: bool = False
+    choices: tuple = None
+
+    def allowed(self):
+        """
+        Describe the allowed values.
+
+        Returns
+        -------
+        str
+            For example ``'> 0 and <= 10000 Hz'``.
+
+        """
+        if self.choices:
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if isinstance(self.default, str):
+            return 'a non-empty string'
+        low = '>' if self.min_exclusive else '>='
+        kind = 'an integer ' if isinstance(self.default, int) else ''
+        unit = f' {self.unit}' if self.unit and self.unit != '1' else ''
+        return f'{kind}{low} {self.minimum:g} and <= {self.maximum:g}{unit}'
+
+    def check(self, value):
+        """
+        Validate a value.
+
+        Parameters
+        ----------
+        value : object
+            The candidate value.
+
+        Returns
+        -------
+        object
+            The normalised value (floats for float parameters).
+
+        Raises
+        ------
+        ParameterError
+            Naming the parameter, the value and the allowed range.
+
+        """
+        if isinstance(self.default, str):
+            ok = isinstance(value, str) and value != '' and (
+                not self.choices or value in self.choices)
+            if not ok:
+                raise ParameterError(self.name, value, self.allowed())
+            return value
+        wanted = float if isinstance(self.default, float) else int
+        numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
+        if not numeric or (wanted is int and not isinstance(value, int)):
+            raise ParameterError(self.name, value, self.allowed(),
+                                 f'parameter {self.name!r} = {value!r} has the wrong type '
+                                 f'{type(value).__name__}: must be {self.allowed()}')
+        value = wanted(value)
+        low_ok = value > self.minimum if self.min_exclusive else value >= self.minimum
+        if not (math.isfinite(value) and low_ok and value <= self.maximum):
+            raise ParameterError(self.name, value, self.allowed())
+        return value
+
+
+def _p(*args, **kwargs):
+    return NodeParameter(*args, **kwargs)
+
+
+#: Node parameters (the model's are :data:`piezo_motor_ros.params.PARAMETER_SPECS`).
+NODE_PARAMETERS = {p.name: p for p in (
+    _p('joint_name', 'piezo_rotor', '', 'rotor joint name in joint_states; the stator is '
+       '<joint_name>_stator', read_only=True),
+    _p('publish_rate', 500.0, 'Hz', 'joint_states rate (one message per sample)', 0.0,
+       10000.0, min_exclusive=True),
+    _p('time_mode', 'wall', '', 'wall: simulated time tracks the wall clock; sim: publish '
+       '/clock and run at real_time_factor', read_only=True, choices=('wall', 'sim')),
+    _p('real_time_factor', 1.0, '1', 'simulated seconds per wall second in time_mode sim '
+       '(0 = as fast as possible); ignored in wall mode', 0.0, 1000.0),
+    _p('max_frequency', DEFAULT_MAX_FREQUENCY, 'Hz', 'largest accepted drive frequency', 0.0,
+       1e5, read_only=True, min_exclusive=True),
+    _p('dc_slew_rate', DEFAULT_SLEW_RATE, 'V/s', 'voltage ramp rate for DC moves and stops',
+       0.0, 1e9, min_exclusive=True),
+    _p('load_torque', 0.0, 'N·m', 'load on the rotor at start-up, + opposes forward motion '
+       '(change it at run time on the load_torque topic)', -1.0, 1.0, read_only=True),
+    _p('drive.amplitude', 0.0, 'V', 'start-up drive amplitude (<= max_voltage; 0 = idle)',
+       0.0, 1e4, read_only=True),
+    _p('drive.frequency', 0.0, 'Hz', 'start-up drive frequency (0 = DC hold)', 0.0, 1e5,
+       read_only=True),
+    _p('drive.duty', 0.0, '1', 'start-up fraction of the period taken by the fall', 0.0, 1.0,
+       read_only=True),
+    _p('drive.direction', 1, '', 'start-up direction, +1 or -1', -1, 1, read_only=True),
+    _p('drive.cycles', 0, 'count', 'start-up burst length, 0 = continuous', 0, _INT32_MAX,
+       read_only=True),
+    _p('vibrometer.sample_rate', 100000.0, 'Hz', 'vibrometer sample rate', 0.0, 1e7,
+       read_only=True, min_exclusive=True),
+    _p('vibrometer.radius', 0.001, 'm', 'radius of the measured spot on the rotor', 0.0, 1.0,
+       read_only=True, min_exclusive=True),
+    _p('vibrometer.noise_density', 0.0, '(m/s)/sqrt(Hz)', 'white velocity noise density',
+       0.0, 1.0),
+    _p('vibrometer.bandwidth', 20000.0, 'Hz', 'vibrometer low-pass bandwidth (< '
+       'sample_rate / 2)', 0.0, 5e6, read_only=True, min_exclusive=True),
+    _p('vibrometer.seed', 0, '', 'seed of the vibrometer noise', 0, _INT32_MAX,
+       read_only=True),
+    _p('integrator.max_step', fast.DEFAULT_MAX_STEP, 's', 'largest step of the fast '
+       'integrator', fast.DEFAULT_MIN_STEP, fast.DEFAULT_STICK_STEP),
+    _p('integrator.batch_rate', 100.0, 'Hz', 'simulation batches per second (wall timer rate; '
+       'in sim mode batches of 1/batch_rate s)', 1.0, 1000.0, read_only=True),
+)}
+
+
+def _descriptor(name):
+    """Build the ROS descriptor of a model or node parameter."""
+    if name in PARAMETER_SPECS:
+        spec = PARAMETER_SPECS[name]
+        if spec.type is bool:
+            return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL,
+                                       description=spec.description,
+                                       additional_constraints=spec.allowed())
+        return ParameterDescriptor(
+            name=name, type=ParameterType.PARAMETER_DOUBLE, dynamic_typing=True,
+            description=f'{spec.description} [{spec.unit}]',
+            additional_constraints=spec.allowed(),
+            floating_point_range=[FloatingPointRange(from_value=spec.minimum,
+                                                     to_value=spec.maximum)])
+    spec = NODE_PARAMETERS[name]
+    unit = f' [{spec.unit}]' if spec.unit else ''
+    descriptor = ParameterDescriptor(name=name, description=spec.description + unit,
+                                     additional_constraints=spec.allowed(),
+                                     read_only=spec.read_only)
+    if isinstance(spec.default, str):
+        descriptor.type = ParameterType.PARAMETER_STRING
+    elif isinstance(spec.default, int):
+        descriptor.type = ParameterType.PARAMETER_INTEGER
+        descriptor.integer_range = [IntegerRange(from_value=int(spec.minimum),
+                                                 to_value=int(spec.maximum), step=1)]
+    else:
+        # float parameters also take integer values (`ros2 param set ... 1000`)
+        descriptor.type = ParameterType.PARAMETER_DOUBLE
+        descriptor.dynamic_typing = True
+        descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
+                                                              to_value=float(spec.maximum))]
+    return descriptor
+
+
+def describe_command(cmd):
+    """
+    Describe a drive command for logs and diagnostics.
+
+    Parameters
+    ----------
+    cmd : DriveCommand or None
+        The command.
+
+    Returns
+    -------
+    str
+        For example ``'480 V, 100 Hz, duty 0, direction +1, continuous'``.
+
+    """
+    if cmd is None:
+        return 'none'
+    if cmd.amplitude == 0.0:
+        return 'stop (0 V)'
+    if cmd.frequency == 0.0:
+        return f'DC hold at {cmd.amplitude:g} V'
+    length = 'continuous' if cmd.cycles == 0 else f'burst of {cmd.cycles} cycles'
+    return (f'{cmd.amplitude:g} V, {cmd.frequency:g} Hz, duty {cmd.duty:g}, '
+            f'direction {cmd.direction:+d}, {length}')
+
+
+def _grid_until(t0, rate, first, t_end):
+    """Return the times ``t0 + j / rate`` for j >= first up to t_end, and the next j."""
+    last = int(math.floor((t_end - t0) * rate))
+    # the float estimate can be off by one: decide with the exact grid times
+    while t0 + (last + 1) / rate <= t_end:
+        last += 1
+    while last >= first and t0 + last / rate > t_end:
+        last -= 1
+    if last < first:
+        return np.empty(0), first
+    return t0 + np.arange(first, last + 1, dtype=np.float64) / rate, last + 1
+
+
+class SimNode(Node):
+    """
+    The simulated motor as a ROS 2 device (interfaces: see the module notes).
+
+    Parameters
+    ----------
+    node_name : str
+        Node name.
+    **kwargs
+        Forwarded to :class:`rclpy.node.Node` (``context``, ``namespace``,
+        ``parameter_overrides``, ...).
+
+    Raises
+    ------
+    ParameterError
+        If the start-up parameters are invalid as a whole (names the parameter, value, range).
+    rclpy.exceptions.ParameterException
+        If a start-up value fails its descriptor (type or range).
+
+    """
+
+    def __init__(self, node_name='sim_node', **kwargs):
+        super().__init__(node_name, **kwargs)
+        names = list(PARAMETER_SPECS) + list(NODE_PARAMETERS)
+        for name in names:
+            default = (getattr(MotorParams(), name) if name in PARAMETER_SPECS
+                       else NODE_PARAMETERS[name].default)
+            self.declare_parameter(name, default, _descriptor(name))
+        values = {name: self.get_parameter(name).value for name in names}
+        cfg = {name: spec.check(values[name]) for name, spec in NODE_PARAMETERS.items()}
+        params = MotorParams.from_mapping({k: values[k] for k in PARAMETER_SPECS})
+        self._cfg = cfg
+        self._sim_mode = cfg['time_mode'] == 'sim'
+        self._joint = cfg['joint_name']
+        self._batch = 1.0 / cfg['integrator.batch_rate']
+
+        self._model = MotorModel(params, slew_rate=cfg['dc_slew_rate'],
+                                 max_frequency=cfg['max_frequency'],
+                                 max_step=cfg['integrator.max_step'])
+        self._model.load_torque = cfg['load_torque']
+        self._last_command = None
+        startup = DriveCommand(cfg['drive.amplitude'], cfg['drive.frequency'],
+                               cfg['drive.duty'], cfg['drive.direction'], cfg['drive.cycles'])
+        try:
+            startup = self._model.command(startup)
+        except DriveError as error:
+            raise ParameterError(f'drive.{error.field}', error.value, error.allowed,
+                                 f"start-up drive parameter 'drive.{error.field}' = "
+                                 f'{error.value!r} is invalid: must be {error.allowed}') from None
+        if startup.amplitude > 0.0:
+            self._last_command = startup
+        try:
+            self._vib = Vibrometer(cfg['vibrometer.sample_rate'], cfg['vibrometer.radius'],
+                                   cfg['vibrometer.noise_density'],
+                                   cfg['vibrometer.bandwidth'], cfg['vibrometer.seed'])
+        except ValueError as error:
+            raise ParameterError('vibrometer.*', None, 'consistent vibrometer settings',
+                                 str(error)) from None
+
+        # time bookkeeping: model time t <-> ROS time origin_ns + t
+        self._origin_ns = 0
+        self._mono0 = None
+        self._js_t0 = 0.0
+        self._js_next = 0
+        self._k = 0
+        self._pace_mono = None
+        self._pace_sim = 0.0
+        self._lag = 0.0
+        self._failures_in_row = 0
+
+        self._counts = dict.fromkeys(
+            ('drive_accepted', 'drive_rejected', 'drive_rejected_disabled',
+             'load_torque_accepted', 'load_torque_rejected', 'parameters_accepted',
+             'parameters_rejected', 'integrator_errors', 'overruns', 'batches'), 0)
+        self._period_counts = dict(self._counts)
+        self._period_mono = time.monotonic()
+        self._period_sim = 0.0
+        self._stuck = 0.0
+        self._ramp = 0.0
+        self._regime = regime.IDLE
+        self._rtf = 0.0
+        self._last_error = ''
+
+        qos_opts = QoSOverridingOptions.with_default_policies()
+        self._js_pub = self.create_publisher(JointState, 'joint_states', _reliable(200),
+                                             qos_overriding_options=qos_opts)
+        self._vib_pub = self.create_publisher(Float64MultiArray, 'vibrometer', _reliable(100),
+                                              qos_overriding_options=qos_opts)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', _reliable(10))
+        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', _reliable(10))
+                           if self._sim_mode else None)
+        self.create_subscription(Float64MultiArray, 'drive', self._on_drive, COMMAND_QOS)
+        self.create_subscription(Float64, 'load_torque', self._on_load_torque, COMMAND_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+
+        self._js_msg = JointState()
+        self._js_msg.name = [self._joint, self._joint + '_stator']
+
+        self.add_pre_set_parameters_callback(self._pre_set_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._timer = None
+        self._make_timer()
+        self.create_timer(1.0, self._publish_diagnostics, clock=self._steady)
+        self.get_logger().info(
+            f'simulating joint {self._joint!r} in time_mode {cfg["time_mode"]!r}, '
+            f'batches of {self._batch * 1e3:g} ms, joint_states at {cfg["publish_rate"]:g} Hz, '
+            f'vibrometer at {self._vib.sample_rate:g} Hz; drive: {describe_command(startup)}')
+
+    # ================================================================ public state
+    @property
+    def model(self):
+        """Return the :class:`~piezo_motor_ros.model.MotorModel` being simulated."""
+        return self._model
+
+    @property
+    def counts(self):
+        """Return a copy of the event counters (accepted/rejected commands, errors, overruns)."""
+        return dict(self._counts)
+
+    @property
+    def last_command(self):
+        """Return the last valid drive command (received or given at start-up), or None."""
+        return self._last_command
+
+    # ================================================================ pacing
+    def _make_timer(self):
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+        if self._sim_mode and self._cfg['real_time_factor'] == 0.0:
+            period = 0.0
+        elif self._sim_mode:
+            period = min(self._batch, self._batch / self._cfg['real_time_factor'])
+        else:
+            period = self._batch
+        self._tick_period = period
+        self._timer = self.create_timer(period, self._on_tick, clock=self._steady)
+        self._pace_mono = None
+
+    def _stamp_ns(self, t):
+        return self._origin_ns + int(round(t * _NS_PER_S))
+
+    def _on_tick(self):
+        start = time.monotonic()
+        if self._sim_mode:
+            self._tick_sim(start)
+        else:
+            self._tick_wall(start)
+        cost = time.monotonic() - start
+        if self._tick_period > 0.0 and cost > self._tick_period:
+            self._counts['overruns'] += 1
+        limit = max(2.0 * self._batch, 0.02)
+        if self._lag > limit:
+            self.get_logger().warn(
+                f'the simulation is {self._lag:.3f} s behind wall time (achieved real-time '
+                f'factor {self._rtf:.2f}); samples keep their true simulated stamps',
+                throttle_duration_sec=5.0)
+
+    def _tick_wall(self, start):
+        if self._mono0 is None:
+            self._mono0 = start
+            self._origin_ns = time.time_ns()
+            self._vib.origin_ns = self._origin_ns
+            self._advance(0.0)
+        target = start - self._mono0
+        t_end = min(target, self._model.time + MAX_BATCHES_PER_CALLBACK * self._batch)
+        if t_end > self._model.time:
+            self._advance(t_end)
+        self._lag = max(0.0, (time.monotonic() - self._mono0) - self._model.time)
+
+    def _tick_sim(self, start):
+        if self._mono0 is None:
+            self._mono0 = start
+            self._advance(0.0)
+            self._publish_clock()
+        rate = self._cfg['real_time_factor']
+        rate_hz = self._cfg['integrator.batch_rate']
+        if rate == 0.0:
+            batches = 1
+            self._lag = 0.0
+        else:
+            if self._pace_mono is None:
+                self._pace_mono, self._pace_sim = start, self._model.time
+            target = self._pace_sim + rate * (start - self._pace_mono)
+            batches = min(MAX_BATCHES_PER_CALLBACK, int(math.floor(target * rate_hz)) - self._k)
+        for _ in range(max(0, batches)):
+            if not self._advance((self._k + 1) / rate_hz):
+                break
+            self._k += 1
+            self._publish_clock()
+        if rate > 0.0:
+            behind = self._pace_sim + rate * (time.monotonic() - self._pace_mono)
+            self._lag = max(0.0, (behind - self._model.time) / rate)
+
+    def _publish_clock(self):
+        sec, nanosec = divmod(self._stamp_ns(self._model.time), _NS_PER_S)
+        msg = ClockMsg()
+        msg.clock.sec = sec
+        msg.clock.nanosec = nanosec
+        self._clock_pub.publish(msg)
+
+    # ================================================================ simulation
+    def _advance(self, t_end):
+        """Advance the model to t_end and publish its samples; False on integrator error."""
+        model = self._model
+        vib_t = self._vib.sample_times(t_end)
+        js_t, js_next = _grid_until(self._js_t0, self._cfg['publish_rate'], self._js_next,
+                                    t_end)
+        times = np.concatenate((vib_t, js_t))
+        order = np.argsort(times, kind='stable')
+        try:
+            traj = model.advance(t_end, times[order])
+        except Exception as error:  # noqa: B902 -- any integrator failure leaves the model as is
+            self._integrator_failed(error)
+            return False
+        columns = np.empty((6, times.size))
+        columns[:, order] = (traj.theta_rotor, traj.omega_rotor, traj.friction_torque,
+                             traj.theta_stator, traj.omega_stator, traj.voltage)
+        if not np.all(np.isfinite(columns)) or not np.all(np.isfinite(model.state)):
+            # cannot happen with a finite state; never publish it if it does
+            self._integrator_failed(FloatingPointError('non-finite samples'))
+            self._reset_motor()
+            return False
+        self._failures_in_row = 0
+        self._counts['batches'] += 1
+        if math.isfinite(traj.ramp_time):
+            self._stuck += traj.stuck_ramp_time
+            self._ramp += traj.ramp_time
+        n_vib = vib_t.size
+        if n_vib:
+            chunk = self._vib.process(columns[0, :n_vib])
+            self._vib_pub.publish(encode_chunk(chunk))
+        self._publish_joint_states(js_t, columns[:, n_vib:])
+        self._js_next = js_next
+        return True
+
+    def _publish_joint_states(self, times, columns):
+        msg = self._js_msg
+        delta = self._model.params.delta
+        stamps = self._origin_ns + np.rint(times * _NS_PER_S).astype(np.int64)
+        for i in range(times.size):
+            sec, nanosec = divmod(int(stamps[i]), _NS_PER_S)
+            msg.header.stamp.sec = sec
+            msg.header.stamp.nanosec = nanosec
+            c = columns[:, i]
+            msg.position = [float(c[0]), float(c[3])]
+            msg.velocity = [float(c[1]), float(c[4])]
+            msg.effort = [float(c[2]), float(delta * c[5])]
+            self._js_pub.publish(msg)
+
+    def _integrator_failed(self, error):
+        self._counts['integrator_errors'] += 1
+        self._failures_in_row += 1
+        self._last_error = f'{type(error).__name__}: {error}'
+        self._model.stop()
+        action = 'drive stopped (ramp to 0 V)'
+        if self._failures_in_row >= RESET_AFTER_FAILURES:
+            self._reset_motor()
+            self._failures_in_row = 0
+            action = f'{RESET_AFTER_FAILURES} failures in a row: motor reset to rest'
+        self.get_logger().error(
+            f'integrator failed at t = {self._model.time:.6f} s ({self._last_error}); the '
+            f'model is unchanged, {action}', throttle_duration_sec=1.0)
+
+    def _reset_motor(self):
+        self._model.reset()
+        self._vib.rebase(0.0)
+
+    # ================================================================ commands
+    def _reject(self, kind, field, value, allowed):
+        self._counts[kind] += 1
+        self.get_logger().warn(
+            f'rejected {kind.split("_rejected")[0].replace("_", " ")}: {field} = {value!r}, '
+            f'allowed: {allowed}; keeping the last valid command '
+            f'({describe_command(self._last_command)})')
+
+    def _on_drive(self, msg):
+        data = list(msg.data)
+        if len(data) not in (4, 5):
+            self._reject('drive_rejected', 'data', data,
+                         '4 or 5 values [amplitude_V, frequency_Hz, duty, direction(, cycles)]')
+            return
+        try:
+            cmd = self._model.command(DriveCommand(*data))
+        except DriveError as error:
+            self._reject('drive_rejected', error.field, error.value, error.allowed)
+            return
+        except RuntimeError:
+            self._reject('drive_rejected_disabled', 'enabled', False,
+                         'the output enabled (call ~/enable with data: true)')
+            return
+        self._counts['drive_accepted'] += 1
+        self._last_command = cmd
+
+    def _on_load_torque(self, msg):
+        try:
+            self._model.load_torque = msg.data
+        except ParameterError as error:
+            self._reject('load_torque_rejected', error.name, error.value, error.allowed)
+            return
+        self._counts['load_torque_accepted'] += 1
+
+    def _on_reset(self, request, response):
+        self._reset_motor()
+        response.success = True
+        response.message = (f'motor at rest at 0 rad, drive idle, at t = '
+                            f'{self._model.time:.6f} s')
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_enable(self, request, response):
+        self._model.enabled = request.data
+        response.success = True
+        response.message = ('output enabled' if request.data
+                            else 'output disabled: ramping to 0 V and holding it')
+        self.get_logger().info(response.message)
+        return response
+
+    # ================================================================ parameters
+    def _check_parameters(self, parameters):
+        """
+        Validate a set of parameter changes as a whole.
+
+        Returns
+        -------
+        tuple
+            ``(reason, model_params, node_changes)``: reason is None when valid.
+
+        """
+        model_changes, node_changes = {}, {}
+        for p in parameters:
+            name = p.name
+            if not self.has_parameter(name):
+                return f'parameter {name!r} is not declared', None, None
+            if self.describe_parameter(name).read_only:
+                return (f'parameter {name!r} is read-only: set it at start-up '
+                        f'(--ros-args -p {name}:=... or a params file)'), None, None
+            if p.type_ == Parameter.Type.NOT_SET:
+                return f'parameter {name!r} cannot be undeclared', None, None
+            try:
+                if name in PARAMETER_SPECS:
+                    value = p.value
+                    if isinstance(value, int) and not isinstance(value, bool):
+                        value = float(value)
+                    model_changes[name] = PARAMETER_SPECS[name].check(value)
+                elif name in NODE_PARAMETERS:
+                    node_changes[name] = NODE_PARAMETERS[name].check(p.value)
+            except ParameterError as error:
+                return str(error), None, None
+        params = None
+        if model_changes:
+            try:
+                params = self._model.params.replace(**model_changes)
+            except ParameterError as error:
+                return str(error), None, None
+            drive = self._model.drive
+            for label, cmd in (('active', drive.active), ('pending', drive.pending)):
+                if cmd is not None and cmd.amplitude > params.max_voltage:
+                    reason = (f"parameter 'max_voltage' = {params.max_voltage!r} is invalid: "
+                              f'must be >= the {label} drive amplitude {cmd.amplitude:g} V')
+                    return reason, None, None
+        return None, params, node_changes
+
+    def _pre_set_parameters(self, parameters):
+        # runs before rclpy's own descriptor checks, so every rejection is counted and named
+        reason, _, _ = self._check_parameters(parameters)
+        if reason is not None:
+            self._counts['parameters_rejected'] += 1
+            self.get_logger().warn(f'rejected parameter change '
+                                   f'{[(p.name, p.value) for p in parameters]}: {reason}')
+        return parameters
+
+    def _on_set_parameters(self, parameters):
+        reason, _, _ = self._check_parameters(parameters)
+        if reason is not None:
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, parameters):
+        reason, params, changes = self._check_parameters(parameters)
+        if reason is not None:
+            # validated a moment ago in this same thread: unreachable
+            self.get_logger().error(f'parameter change not applied: {reason}')
+            return
+        self._counts['parameters_accepted'] += 1
+        if params is not None:
+            self._model.params = params
+        for name, value in changes.items():
+            if name == 'publish_rate':
+                self._regrid_joint_states(value)
+            self._cfg[name] = value
+            if name == 'real_time_factor' and self._sim_mode:
+                self._make_timer()
+            elif name == 'dc_slew_rate':
+                self._model.drive.slew_rate = value
+            elif name == 'vibrometer.noise_density':
+                self._vib.noise_density = value
+            elif name == 'integrator.max_step':
+                self._model.max_step = value
+
+    def _regrid_joint_states(self, rate):
+        if self._js_next == 0:
+            return
+        # the new grid starts at the last published sample; samples go only where the model
+        # has not been yet
+        t_last = self._js_t0 + (self._js_next - 1) / self._cfg['publish_rate']
+        j = max(1, int(math.floor((self._model.time - t_last) * rate)))
+        while t_last + j / rate <= self._model.time:
+            j += 1
+        self._js_t0, self._js_next = t_last, j
+
+    # ================================================================ diagnostics
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        wall = now - self._period_mono
+        sim = self._model.time - self._period_sim
+        self._rtf = sim / wall if wall > 0.0 else 0.0
+        self._regime = regime.classify(self._stuck, self._ramp)
+        fresh = {k: self._counts[k] - self._period_counts[k] for k in self._counts}
+        self._period_counts = dict(self._counts)
+        self._period_mono, self._period_sim = now, self._model.time
+        self._stuck = self._ramp = 0.0
+
+        level, problems = DiagnosticStatus.OK, []
+        if fresh['integrator_errors']:
+            level = DiagnosticStatus.ERROR
+            problems.append(f'integrator errors ({self._last_error})')
+        limit = max(2.0 * self._batch, 0.02)
+        if self._lag > limit:
+            level = max(level, DiagnosticStatus.WARN)
+            problems.append(f'{self._lag:.3f} s behind wall time')
+        if fresh['overruns']:
+            level = max(level, DiagnosticStatus.WARN)
+            problems.append(f'{fresh["overruns"]} overruns')
+        rejected = sum(fresh[k] for k in fresh if 'rejected' in k)
+        if rejected:
+            level = max(level, DiagnosticStatus.WARN)
+            problems.append(f'{rejected} rejected inputs')
+        drive = self._model.drive
+        state = self._model.state
+        values = {
+            'time_mode': self._cfg['time_mode'],
+            'sim_time_s': f'{self._model.time:.9f}',
+            'real_time_factor': f'{self._rtf:.4f}',
+            'target_real_time_factor': (f'{self._cfg["real_time_factor"]:g}'
+                                        if self._sim_mode else '1'),
+            'lag_s': f'{self._lag:.6f}',
+            'overruns': self._counts['overruns'],
+            'integrator_errors': self._counts['integrator_errors'],
+            'rejected_drive': self._counts['drive_rejected'],
+            'rejected_drive_disabled': self._counts['drive_rejected_disabled'],
+            'rejected_load_torque': self._counts['load_torque_rejected'],
+            'rejected_parameters': self._counts['parameters_rejected'],
+            'accepted_drive': self._counts['drive_accepted'],
+            'accepted_load_torque': self._counts['load_torque_accepted'],
+            'accepted_parameters': self._counts['parameters_accepted'],
+            'active_drive': describe_command(drive.active),
+            'pending_drive': describe_command(drive.pending),
+            'last_valid_drive': describe_command(self._last_command),
+            'drive_mode': drive.mode,
+            'cycles_completed': drive.cycles_completed,
+            'voltage_V': f'{drive.voltage_at_clock:.6g}',
+            'regime': self._regime,
+            'enabled': str(self._model.enabled).lower(),
+            'load_torque_Nm': f'{self._model.load_torque:.6g}',
+            'rotor_angle_rad': f'{state[2]:.9g}',
+            'rotor_velocity_rad_s': f'{state[3]:.9g}',
+        }
+        status = DiagnosticStatus(
+            level=level, name=f'{self.get_fully_qualified_name()}: motor',
+            hardware_id=self._joint,
+            message='; '.join(problems) if problems else 'running',
+            values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        stamp = time.time_ns() if not self._sim_mode else self._stamp_ns(self._model.time)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, _NS_PER_S)
+        self._diag_pub.publish(msg)
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog='sim_node', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Simulated piezoelectric stick-slip rotary motor as a ROS 2 device: '
+                    'subscribes drive and load_torque, publishes joint_states, vibrometer, '
+                    '/diagnostics (and /clock in time_mode sim); services ~/reset, ~/enable.',
+        epilog='Settings are ROS parameters, e.g.\n'
+               '  sim_node --ros-args --params-file config/motor.yaml\n'
+               '  sim_node --ros-args -r __ns:=/axis1 -p time_mode:=sim '
+               '-p real_time_factor:=0.0\n'
+               'Model parameters: ' + ', '.join(PARAMETER_SPECS) + '.\n'
+               'Node parameters: ' + ', '.join(NODE_PARAMETERS) + '.')
+    return parser
+
+
+def main(args=None):
+    """
+    Run the node until SIGINT or shutdown (exit status 0), 1 on bad start-up parameters.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line (default ``sys.argv``), ROS arguments after ``--ros-args``.
+
+    Returns
+    -------
+    int
+        Exit status.
+
+    """
+    argv = sys.argv if args is None else list(args)
+    _parser().parse_args(remove_ros_args(args=argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        node = SimNode()
+    except (ParameterError, ParameterException) as error:
+        rclpy.logging.get_logger('sim_node').fatal(f'bad start-up parameters: {error}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
