@@ -43,7 +43,7 @@ DEFAULT_MIN_STEP = 1e-9
 #: Step while stuck with a quiet stator [s].
 DEFAULT_STICK_STEP = 1e-5
 #: Largest change of the bristle deflection per step, as a fraction of T_c / sigma0.
-DEFAULT_ETA = 0.2
+DEFAULT_ETA = 0.1
 
 
 def pack_params(params):

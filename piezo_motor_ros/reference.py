@@ -232,6 +232,12 @@ def _solve(rhs, jac, method, t_a, t_b, y, args, rtol, atol, first_step, stats, t
     if first_step is not None and first_step < t_b - t_a:
         kwargs['first_step'] = first_step
     sol = solve_ivp(rhs, (t_a, t_b), y, method=method, t_eval=t_eval, **kwargs)
+    if not sol.success and method == 'LSODA':
+        # LSODA's stiffness switching occasionally gives up in long stuck phases (repeated
+        # convergence failures); Radau at the same tolerance is slower but does not
+        kwargs.pop('first_step', None)
+        stats['fallbacks'] = stats.get('fallbacks', 0) + 1
+        sol = solve_ivp(rhs, (t_a, t_b), y, method='Radau', t_eval=t_eval, **kwargs)
     if not sol.success:
         raise RuntimeError(f'reference integrator ({method}) failed on [{t_a!r}, {t_b!r}] s: '
                            f'{sol.message}')

@@ -1,0 +1,154 @@
+"""
+The fast integrator against the tight-tolerance reference (issue 3: "Integrators").
+
+Every case runs both backends from rest on the same drive segments and compares the final rotor
+angle. The reference is scipy LSODA at rtol 1e-10 (itself checked against Radau in
+test_reference.py), so a difference is the fast scheme's error.
+"""
+
+import math
+
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+
+from piezo_motor_ros import fast, reference
+from piezo_motor_ros.drive import Drive, DriveCommand
+from piezo_motor_ros.integration import COL_THETA_S
+from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.params import MotorParams
+
+#: The issue's accuracy requirement on the final rotor angle.
+RTOL = 0.005
+
+#: Half of the stall torque at 480 V / 100 Hz (measured: 1.78e-5 N·m, see test_validation.py).
+LOAD = 1e-5
+
+
+def sawtooth(amplitude, frequency, cycles, duty=0.0, direction=1):
+    drive = Drive()
+    drive.set_command(DriveCommand(amplitude, frequency, duty, direction, cycles))
+    return drive.segments_until(cycles / frequency)
+
+
+def final_angles(params, segments, load=0.0, **controls):
+    t_end = segments[-1, 1]
+    ref = reference.integrate(params, np.zeros(5), segments, [t_end], load)
+    fst = fast.integrate(params, np.zeros(5), segments, [t_end], load, **controls)
+    return ref.samples[0, COL_THETA_S], fst.samples[0, COL_THETA_S], fst
+
+
+CASES = [
+    # (amplitude V, frequency Hz, cycles, duty, load N·m): Fig. 11, Figs. 8-10, and the issue's
+    # 100-cycle runs at 4 and 10 kHz with and without load
+    (480.0, 200.0, 5, 0.0, 0.0),
+    (480.0, 400.0, 5, 0.0, 0.0),
+    (480.0, 500.0, 5, 0.0, 0.0),
+    (480.0, 1000.0, 5, 0.0, 0.0),
+    (320.0, 100.0, 3, 0.0, 0.0),
+    (640.0, 100.0, 3, 0.0, 0.0),
+    (480.0, 100.0, 3, 1.0, 0.0),
+    (480.0, 100.0, 3, 0.01, 0.0),
+    (480.0, 100.0, 3, 0.0, LOAD),
+    (640.0, 4000.0, 100, 0.0, 0.0),
+    (640.0, 4000.0, 100, 0.0, LOAD),
+    (640.0, 10000.0, 100, 0.0, 0.0),
+    (640.0, 10000.0, 100, 0.0, LOAD),
+]
+
+
+@pytest.mark.parametrize('amplitude, frequency, cycles, duty, load', CASES)
+def test_fast_matches_reference(amplitude, frequency, cycles, duty, load):
+    params = MotorParams()
+    segments = sawtooth(amplitude, frequency, cycles, duty)
+    ref, got, _ = final_angles(params, segments, load)
+    assert_allclose(got, ref, rtol=RTOL)
+
+
+def test_velocity_dependent_sigma1_matches_reference():
+    params = MotorParams(sigma1_velocity_dependent=True)
+    segments = sawtooth(480.0, 1000.0, 5)
+    ref, got, _ = final_angles(params, segments)
+    assert_allclose(got, ref, rtol=RTOL)
+
+
+def test_converges_to_reference_as_step_shrinks():
+    # fixed steps (min = max) of the plain scheme: the error must fall with the step
+    params = MotorParams()
+    segments = sawtooth(480.0, 1000.0, 5)
+    ref = reference.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
+    ref = ref.samples[0, COL_THETA_S]
+    errors = []
+    for h in (4e-7, 2e-7, 1e-7, 5e-8):
+        res = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]], max_step=h,
+                             min_step=h, stick_step=h)
+        errors.append(abs(res.samples[0, COL_THETA_S] / ref - 1.0))
+    assert errors == sorted(errors, reverse=True), errors
+    assert errors[-1] < 1e-3
+
+
+@pytest.mark.parametrize('frequency, amplitude', [(100.0, 480.0), (4000.0, 640.0)])
+@pytest.mark.parametrize('fixed', [False, True])
+def test_stable_with_steps_up_to_10_us(frequency, amplitude, fixed):
+    params = MotorParams()
+    cycles = 20 if frequency < 1000 else 100
+    segments = sawtooth(amplitude, frequency, cycles)
+    times = np.linspace(segments[0, 0], segments[-1, 1], 500)
+    h = 1e-5
+    res = fast.integrate(params, np.zeros(5), segments, times, max_step=h, stick_step=h,
+                         min_step=h if fixed else fast.DEFAULT_MIN_STEP)
+    assert np.all(np.isfinite(res.samples))
+    # no blow-up: the stator never leaves its static range by more than its overshoot (2x),
+    # the rotor moves no more than the stator's full swing per cycle
+    swing = amplitude * params.delta / params.k_theta
+    assert np.max(np.abs(res.samples[:, 1])) < 2.5 * swing
+    assert np.max(np.abs(res.samples[:, 3])) < 2.0 * swing * cycles
+
+
+def test_batches_step_like_one_call():
+    params = MotorParams()
+    whole = MotorModel(params)
+    whole.command(DriveCommand(480.0, 1000.0, 0.0, 1, 10))
+    one = whole.advance(0.01).theta_rotor[-1]
+    split = MotorModel(params)
+    split.command(DriveCommand(480.0, 1000.0, 0.0, 1, 10))
+    for k in range(1, 101):
+        last = split.advance(k * 1e-4).theta_rotor[-1]
+    assert_allclose(last, one, rtol=1e-3)
+
+
+def test_samples_on_breakpoints_and_start():
+    params = MotorParams()
+    segments = sawtooth(480.0, 200.0, 2)
+    times = np.array([0.0, 0.0025, 0.005, 0.0075, 0.01])
+    ref = reference.integrate(params, np.zeros(5), segments, times)
+    res = fast.integrate(params, np.zeros(5), segments, times)
+    # voltage before the jump at a period end, as the reference reports it
+    assert_allclose(res.samples[:, 0], ref.samples[:, 0], rtol=0, atol=1e-9)
+    assert_allclose(res.samples[:, COL_THETA_S], ref.samples[:, COL_THETA_S], rtol=RTOL,
+                    atol=1e-9)
+    assert res.samples[0, COL_THETA_S] == 0.0
+
+
+def test_bad_inputs_name_the_argument():
+    params = MotorParams()
+    segments = sawtooth(480.0, 200.0, 1)
+    with pytest.raises(ValueError, match='state'):
+        fast.integrate(params, [0.0, math.nan, 0, 0, 0], segments, [0.005])
+    with pytest.raises(ValueError, match='sample_times'):
+        fast.integrate(params, np.zeros(5), segments, [0.01])
+    with pytest.raises(ValueError, match='h_min <= h_max'):
+        fast.integrate(params, np.zeros(5), segments, [0.005], max_step=1e-9, min_step=1e-8)
+    with pytest.raises(ValueError, match='load_torque'):
+        fast.integrate(params, np.zeros(5), segments, [0.005], math.inf)
+
+
+def test_failed_call_leaves_model_unchanged():
+    model = MotorModel()
+    model.command(DriveCommand(480.0, 100.0))
+    model.advance(0.001)
+    state, time = model.state, model.time
+    with pytest.raises(ValueError):
+        model.advance(0.002, [0.0025])
+    assert model.time == time
+    assert_allclose(model.state, state, rtol=0, atol=0)
