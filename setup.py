@@ -22,6 +22,9 @@ CONSOLE_SCRIPTS = [
     'sim_node = piezo_motor_ros.sim_node:main',
     'controller_node = piezo_motor_ros.controller_node:main',
     'demo = piezo_motor_ros.demo:main',
+    'record = piezo_motor_ros.recording:main',
+    'analyze = piezo_motor_ros.analyze:main',
+    'reproduce_paper = piezo_motor_ros.reproduce_paper:main',
 ]
 
 HERE = os.path.dirname(os.path.abspath(__file__))
