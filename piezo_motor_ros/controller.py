@@ -22,9 +22,11 @@ step: this is the *DC window*. The controller therefore
 3. reports ``settled`` once the error stayed inside ``tolerance`` for ``settle_time``, and keeps
    holding (a disturbance out of the window starts a new correction).
 
-Each burst is evaluated only when it is over and the rotor is at rest (all samples of the last
-``rest_time`` within ``rest_band``), no earlier than the burst's duration plus
-``command_latency`` after the command.
+The controller never assumes when the driver applied a command: a command that must move the
+rotor visibly (every burst, every DC move larger than a few ``rest_band``) is timed from the
+first sample that moved (waiting at most ``start_timeout``), and evaluated once its duration
+has passed from there and the rotor is at rest (all samples of the last ``rest_time`` within
+``rest_band``); other commands wait their duration plus ``command_latency`` and rest.
 
 Step model and estimator
 ------------------------
@@ -84,6 +86,11 @@ _FORGET_DC = 0.5
 _DC_LEARN_MIN_V = 20.0
 # A rotor that is still moving this long after a command was due is evaluated anyway.
 _REST_TIMEOUT = 0.1
+# Shortest advance of the model in the offline loop [s]: a few-ulp step of the sample grid
+# is no step (and the integrator does not take zero-length windows).
+_MIN_ADVANCE = 1e-9
+# A DC move counts as visible (timed from its first motion) above this many rest bands.
+_VISIBLE = 4.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,9 +153,11 @@ CONFIG_SPECS = collections.OrderedDict((
     ('first_burst_cycles', Spec('', 'burst limit at the start of each move [cycles]', 1,
                                 1000000, int)),
     ('max_burst_cycles', Spec('', 'largest burst [cycles]', 1, 1000000, int)),
-    ('command_latency', Spec('s', 'time a drive command may take to reach the driver (plant '
-                             'time); bursts are evaluated this long after their end',
-                             0.0, 10.0)),
+    ('command_latency', Spec('s', 'usual time for a drive command to take effect (plant time):'
+                             ' commands without visible motion are evaluated this long after '
+                             'their end', 0.0, 10.0)),
+    ('start_timeout', Spec('s', 'longest wait (plant time) for a commanded motion to show '
+                           'before the command counts as without effect', 0.001, 100.0)),
     ('rest_time', Spec('s', 'the rotor is at rest when all samples of this long agree within '
                        'rest_band', 0.0, 1.0)),
     ('rest_band', Spec('rad', 'spread of positions that still counts as rest', 0.0, 1e-2)),
@@ -181,6 +190,7 @@ class ControllerConfig:
     first_burst_cycles: int = 50
     max_burst_cycles: int = 2000
     command_latency: float = 0.02
+    start_timeout: float = 0.5
     rest_time: float = 0.004
     rest_band: float = 5e-7
 
@@ -513,8 +523,9 @@ class _Pending:
     """A command whose effect is awaited."""
 
     kind: str  # 'burst', 'dc' or 'stop'
-    t_ready: float
-    t_grace: float
+    t_cmd: float
+    duration: float  # from the start of its effect to its end [s]
+    expect_motion: bool
     x_cmd: float
     base: float = 0.0
     direction: int = 1
@@ -522,6 +533,7 @@ class _Pending:
     cycles: int = 0
     v_from: float = 0.0
     v_to: float = 0.0
+    t_motion: float = None  # sample time just before the first motion was seen
 
 
 class StepController:
@@ -553,6 +565,7 @@ class StepController:
         self._message = 'no target yet'
         self._target = math.nan
         self._t = math.nan
+        self._t_prev = math.nan
         self._x = math.nan
         self._window = collections.deque()
         self._pending = None
@@ -694,8 +707,8 @@ class StepController:
         if p is not None and p.kind == 'burst':
             # cut the running burst at the end of its period, then plan from rest
             cmd = STOP
-            self._pending = _Pending('stop', self._t + 1.0 / self._config.coarse_frequency
-                                     + self._config.command_latency, math.nan, self._x)
+            self._pending = _Pending('stop', self._t, 1.0 / self._config.coarse_frequency,
+                                     False, self._x)
         elif p is None:
             self._phase = 'plan'
         return cmd
@@ -769,6 +782,7 @@ class StepController:
             return None
         if math.isfinite(self._t) and t <= self._t:
             return None
+        self._t_prev = self._t
         self._t, self._x = t, x
         self._remember(t, x)
         if self._state not in (MOVING, SETTLING, SETTLED):
@@ -815,13 +829,23 @@ class StepController:
 
     def _ready(self):
         p = self._pending
+        c = self._config
         t = self._t
-        if t < p.t_ready:
+        if p.expect_motion:
+            if p.t_motion is None:
+                if abs(self._x - p.x_cmd) > c.rest_band:
+                    # it began after the previous sample
+                    p.t_motion = self._t_prev if math.isfinite(self._t_prev) else p.t_cmd
+                elif t - p.t_cmd >= c.start_timeout:
+                    return True  # no effect: evaluated as such
+                else:
+                    return False
+            t_end = max(p.t_motion, p.t_cmd) + p.duration
+        else:
+            t_end = p.t_cmd + p.duration + c.command_latency
+        if t < t_end:
             return False
-        if (p.kind == 'burst' and t < p.t_grace
-                and abs(self._x - p.x_cmd) <= self._config.rest_band):
-            return False  # the burst has not visibly started: the command may still be on its way
-        return self._at_rest() or t >= p.t_ready + _REST_TIMEOUT
+        return self._at_rest() or t >= t_end + _REST_TIMEOUT
 
     def _regressing(self):
         p = self._pending
@@ -844,8 +868,7 @@ class StepController:
             self._halt(STALLED, self._stall_message(
                 f'burst of {p.cycles} cycles cut after moving {moved:.3g} rad backwards'))
             return STOP
-        self._pending = _Pending('stop', self._t + 1.0 / c.coarse_frequency + c.command_latency,
-                                 math.nan, self._x)
+        self._pending = _Pending('stop', self._t, 1.0 / c.coarse_frequency, False, self._x)
         self._message = (f'burst {self._bursts} cut: the rotor went {moved:.3g} rad the wrong '
                          f'way (overload?)')
         return STOP
@@ -946,8 +969,9 @@ class StepController:
         c = self._config
         level = min(max(level, 0.0), c.max_amplitude)
         ramp = abs(level - self._v_hold) / c.dc_slew_rate
-        self._pending = _Pending('dc', self._t + ramp + c.command_latency, math.nan, self._x,
-                                 v_from=self._v_hold, v_to=level)
+        visible = self._estimator.dc_gain * abs(level - self._v_hold) > _VISIBLE * c.rest_band
+        self._pending = _Pending('dc', self._t, ramp, visible, self._x, v_from=self._v_hold,
+                                 v_to=level)
         self._v_hold = level
         self._phase = None
         self._state = SETTLING
@@ -959,9 +983,8 @@ class StepController:
         c = self._config
         f = c.coarse_frequency
         duration = self._v_hold / c.dc_slew_rate + cycles / f
-        t_ready = self._t + duration + c.command_latency
-        self._pending = _Pending('burst', t_ready, t_ready + 2.0 * c.command_latency, self._x,
-                                 base, direction, amplitude, cycles)
+        self._pending = _Pending('burst', self._t, duration, True, self._x, base, direction,
+                                 amplitude, cycles)
         self._v_hold = 0.0
         self._phase = None
         self._state = MOVING
@@ -1018,7 +1041,7 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
     Close the loop between a :class:`StepController` and a :class:`MotorModel` offline.
 
     The model is sampled every ``sample_period`` like a driver publishing joint states; a
-    command decided on a sample reaches the model ``latency`` later.
+    command decided on a sample reaches the model ``latency`` later (commands keep their order).
 
     Parameters
     ----------
@@ -1031,7 +1054,7 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
     sample_period : float
         Joint sample period [s].
     latency : float
-        Command transport delay [s] (>= 0, < sample_period).
+        Command transport delay [s], >= 0.
     stop_when : callable, optional
         ``stop_when(controller) -> bool``, checked after each sample.
 
@@ -1041,30 +1064,33 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
         The samples.
 
     """
-    if not 0.0 <= latency < sample_period:
-        raise ValueError(f'latency = {latency!r} s must be >= 0 and < sample_period '
-                         f'{sample_period!r} s')
+    if not (math.isfinite(latency) and latency >= 0.0):
+        raise ValueError(f'latency = {latency!r} s must be finite and >= 0')
     t0 = model.time
     n = int(math.ceil(duration / sample_period))
     ts, xs, states, commands = [], [], [], []
-    cmd = None
+    in_flight = collections.deque()
     for k in range(1, n + 1):
         t = t0 + k * sample_period
-        if cmd is not None:
-            if latency > 0.0:
-                model.advance(model.time + latency)
+        while in_flight and in_flight[0][0] <= t:
+            t_apply, cmd = in_flight.popleft()
+            if t_apply > model.time + _MIN_ADVANCE:
+                model.advance(t_apply)
             model.command(cmd)
-            cmd = None
-        model.advance(t)
+        if t > model.time + _MIN_ADVANCE:
+            model.advance(t)
         x = float(model.state[2])
         cmd = controller.update(t, x)
         if cmd is not None:
             commands.append((t, cmd))
+            in_flight.append((t + latency, cmd))
         ts.append(t)
         xs.append(x)
         states.append(controller.state)
         if stop_when is not None and stop_when(controller):
             break
-    if cmd is not None:
+    for t_apply, cmd in in_flight:
+        if t_apply > model.time + _MIN_ADVANCE:
+            model.advance(t_apply)
         model.command(cmd)
     return LoopResult(np.array(ts), np.array(xs), states, commands)

@@ -1,0 +1,403 @@
+r"""
+ROS 2 node that positions the stick-slip motor by counting steps.
+
+Usage (relative names, so ``--ros-args -r __ns:=/axis1`` moves everything)::
+
+    ros2 run piezo_motor_ros controller_node --ros-args --params-file config/motor.yaml
+    ros2 topic pub --once target std_msgs/msg/Float64 "{data: 0.1}"
+    ros2 topic pub --once joint_command sensor_msgs/msg/JointState \
+        "{name: [piezo_rotor], position: [-0.05]}"
+    ros2 topic echo /controller_node/status
+    ros2 service call /controller_node/stop std_srvs/srv/Trigger
+    ros2 param set /controller_node tolerance 1.0e-6
+
+Interfaces
+----------
+Subscribes ``target`` (std_msgs/Float64, joint angle [rad]), ``joint_command``
+(sensor_msgs/JointState, the position of ``joint_name``) and ``joint_states``
+(sensor_msgs/JointState, sensor-data QoS; the header stamp is the plant's time).
+Publishes ``drive`` (std_msgs/Float64MultiArray ``[amplitude_V, frequency_Hz, duty, direction,
+cycles]``, the sim node's command), ``~/status`` (diagnostic_msgs/DiagnosticStatus, on every
+change of state and at ``status_rate``) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
+1 Hz and on every change of state). Service ``~/stop`` (std_srvs/Trigger).
+
+The status is a DiagnosticStatus because it is the standard key-value status message:
+``level`` says OK (idle, moving, settling, settled), WARN (stalled) or ERROR (error); the keys
+are ``state``, ``target``, ``position``, ``error``, ``progress`` [rad], ``steps_commanded``,
+``bursts``, ``dc_level`` [V], ``step_forward``, ``step_backward`` [rad/cycle], ``elapsed``,
+``stamp`` [s], ``tolerance`` [rad]; the same message goes into ``/diagnostics`` so
+rqt_runtime_monitor and diagnostic aggregators show it without a custom type.
+
+The algorithm is :class:`piezo_motor_ros.controller.StepController`; this node only moves
+messages and parameters in and out, and watches that feedback keeps coming (steady clock:
+a driver that stops publishing, or stops advancing its stamps, for ``feedback_timeout`` stops
+the drive and reports error).
+"""
+
+import argparse
+import math
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from piezo_motor_ros import controller as ctl
+from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.utilities import remove_ros_args
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import Trigger
+
+_LEVELS = {
+    ctl.IDLE: DiagnosticStatus.OK, ctl.MOVING: DiagnosticStatus.OK,
+    ctl.SETTLING: DiagnosticStatus.OK, ctl.SETTLED: DiagnosticStatus.OK,
+    ctl.STALLED: DiagnosticStatus.WARN, ctl.ERROR: DiagnosticStatus.ERROR,
+}
+
+# Node settings that are not controller settings: name -> (default, unit, description, min, max).
+_NODE_FLOATS = {
+    'feedback_timeout': (0.5, 's', 'joint_states older than this (steady clock) stop the drive '
+                         'and report error', 0.01, 60.0),
+    'status_rate': (10.0, 'Hz', 'rate of ~/status (it is also sent on every change of state)',
+                    0.1, 1000.0),
+}
+_WATCHDOG_PERIOD = 0.05
+_DIAGNOSTICS_PERIOD = 1.0
+# Joint samples arrive in batches from drivers that step their model in a timer: deep enough to
+# take a whole batch, best effort to match any publisher (REP 2003 sensor data).
+_FEEDBACK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def _descriptor(name, unit, description, minimum=None, maximum=None, kind=float,
+                read_only=False):
+    text = f'{description} [{unit}]' if unit else description
+    d = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    if kind is int:
+        d.type = ParameterType.PARAMETER_INTEGER
+        d.integer_range = [IntegerRange(from_value=int(minimum), to_value=int(maximum), step=1)]
+    elif kind is float:
+        d.type = ParameterType.PARAMETER_DOUBLE
+        d.floating_point_range = [FloatingPointRange(from_value=float(minimum),
+                                                     to_value=float(maximum), step=0.0)]
+    elif kind is bool:
+        d.type = ParameterType.PARAMETER_BOOL
+    else:
+        d.type = ParameterType.PARAMETER_STRING
+    return d
+
+
+class ControllerNode(Node):
+    """
+    The step-count position controller as a ROS 2 node.
+
+    Parameters
+    ----------
+    **kwargs
+        Forwarded to :class:`rclpy.node.Node` (``context``, ``parameter_overrides``, ...).
+
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('controller_node', **kwargs)
+        defaults = ctl.ControllerConfig()
+        for name, spec in ctl.CONFIG_SPECS.items():
+            self.declare_parameter(name, getattr(defaults, name), _descriptor(
+                name, spec.unit, spec.description, spec.minimum, spec.maximum, spec.type))
+        for name, (default, unit, text, lo, hi) in _NODE_FLOATS.items():
+            self.declare_parameter(name, default, _descriptor(name, unit, text, lo, hi))
+        self.declare_parameter('joint_name', 'piezo_rotor', _descriptor(
+            'joint_name', '', 'joint controlled: read from joint_states and joint_command',
+            kind=str))
+        # The motor model gives the first step guess; the same params file as sim_node's
+        # (config/motor.yaml) makes the guess match the simulated motor.
+        model_defaults = MotorParams()
+        for name, spec in PARAMETER_SPECS.items():
+            kind = bool if spec.type is bool else float
+            self.declare_parameter(name, getattr(model_defaults, name), _descriptor(
+                name, spec.unit, f'motor model for the initial step guess: {spec.description}',
+                spec.minimum, spec.maximum, kind, read_only=True))
+
+        config = ctl.ControllerConfig(**{n: self.get_parameter(n).value
+                                         for n in ctl.CONFIG_SPECS})
+        self._model = MotorParams.from_mapping({n: self.get_parameter(n).value
+                                                for n in PARAMETER_SPECS})
+        self._joint = self.get_parameter('joint_name').value
+        self._feedback_timeout = self.get_parameter('feedback_timeout').value
+        self._controller = ctl.StepController(config, self._table(config))
+
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._last_fresh = None  # steady time of the last sample with a new stamp
+        self._last_rx = None  # steady time of the last sample of the joint
+        self._watch_since = None  # steady time the present move started waiting for feedback
+        self._published_state = None
+
+        self._drive_pub = self.create_publisher(Float64MultiArray, 'drive', 10)
+        self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_subscription(Float64, 'target', self._on_target, 10)
+        self.create_subscription(JointState, 'joint_command', self._on_joint_command, 10)
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                 _FEEDBACK_QOS)
+        self.create_service(Trigger, '~/stop', self._on_stop)
+        self.create_timer(_WATCHDOG_PERIOD, self._watchdog, clock=self._steady)
+        self.create_timer(_DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
+        self._status_timer = self.create_timer(
+            1.0 / self.get_parameter('status_rate').value, self._publish_status,
+            clock=self._steady)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(
+            f"controlling joint '{self._joint}': coarse {config.coarse_amplitude:g} V, "
+            f'{config.coarse_frequency:g} Hz, duty {config.coarse_duty:g}, model step '
+            f'{self._controller.estimator.per_cycle(1, config.coarse_amplitude):.4g} rad/cycle '
+            f'forward, {self._controller.estimator.per_cycle(-1, config.coarse_amplitude):.4g} '
+            f'backward; tolerance {config.tolerance:g} rad')
+
+    # ------------------------------------------------------------------ accessors
+    @property
+    def controller(self):
+        """Return the :class:`~piezo_motor_ros.controller.StepController` inside."""
+        return self._controller
+
+    def _table(self, config):
+        return ctl.StepTable.from_model(self._model, config.coarse_frequency, config.coarse_duty)
+
+    # ------------------------------------------------------------------ inputs
+    def _on_target(self, msg):
+        self._retarget(msg.data, 'target')
+
+    def _on_joint_command(self, msg):
+        try:
+            i = list(msg.name).index(self._joint)
+            value = msg.position[i]
+        except (ValueError, IndexError):
+            self.get_logger().warn(
+                f"joint_command without a position for joint '{self._joint}' (names "
+                f'{list(msg.name)}, {len(msg.position)} positions): ignored',
+                throttle_duration_sec=5.0)
+            return
+        self._retarget(value, 'joint_command')
+
+    def _retarget(self, value, source):
+        was = self._controller.state
+        try:
+            cmd = self._controller.set_target(value)
+        except ctl.TargetError as err:
+            self.get_logger().warn(f'{source}: {err}')
+            self._publish_status(note=f'rejected {source}: {err}')
+            return
+        if was not in (ctl.MOVING, ctl.SETTLING, ctl.SETTLED):
+            # a new move waits for feedback from now on
+            self._watch_since = self._steady.now()
+        self._send(cmd)
+        self._after_step()
+
+    def _on_joint_states(self, msg):
+        try:
+            i = list(msg.name).index(self._joint)
+            x = msg.position[i]
+        except (ValueError, IndexError):
+            self.get_logger().warn(
+                f"joint_states without a position for joint '{self._joint}' (names "
+                f'{list(msg.name)}): ignored', throttle_duration_sec=5.0)
+            return
+        # the stamp is the plant's time of the sample (simulated time in sim mode)
+        stamp = msg.header.stamp
+        t = stamp.sec + 1e-9 * stamp.nanosec
+        before = self._controller.status().stamp
+        self._last_rx = self._steady.now()
+        cmd = self._controller.update(t, x)
+        if not (math.isfinite(before) and t <= before):
+            self._last_fresh = self._last_rx
+        self._send(cmd)
+        self._after_step()
+
+    def _on_stop(self, request, response):
+        cmd = self._controller.stop()
+        self._send(cmd)
+        response.success = True
+        response.message = self._controller.status().message
+        self.get_logger().info(response.message)
+        self._after_step()
+        return response
+
+    def _watchdog(self):
+        if self._controller.state not in (ctl.MOVING, ctl.SETTLING, ctl.SETTLED):
+            return
+        now = self._steady.now()
+        last = self._last_fresh
+        if self._watch_since is not None and (last is None or last < self._watch_since):
+            last = self._watch_since
+        if last is None:
+            return
+        age = (now - last).nanoseconds * 1e-9
+        if age <= self._feedback_timeout:
+            return
+        if self._last_rx is not None and (now - self._last_rx).nanoseconds * 1e-9 < age:
+            what = (f'joint_states arrive but their stamps have not advanced for {age:.3g} s '
+                    f'(they must carry the time of each sample)')
+        elif self._last_fresh is None:
+            what = f'no joint_states for {age:.3g} s'
+        else:
+            what = f'joint_states stale for {age:.3g} s'
+        msg = (f"{what} for joint '{self._joint}' (feedback_timeout "
+               f'{self._feedback_timeout:g} s): drive stopped')
+        self.get_logger().error(msg)
+        self._send(self._controller.fault(msg))
+        self._after_step()
+
+    # ------------------------------------------------------------------ outputs
+    def _send(self, cmd):
+        if cmd is None:
+            return
+        msg = Float64MultiArray()
+        msg.data = [float(cmd.amplitude), float(cmd.frequency), float(cmd.duty),
+                    float(cmd.direction), float(cmd.cycles)]
+        self._drive_pub.publish(msg)
+
+    def _after_step(self):
+        state = self._controller.state
+        if state != self._published_state:
+            status = self._controller.status()
+            log = self.get_logger()
+            if state == ctl.ERROR:
+                pass  # logged where it happened
+            elif state == ctl.STALLED:
+                log.warn(status.message)
+            elif state in (ctl.SETTLED, ctl.IDLE):
+                log.info(status.message)
+            self._publish_status()
+            self._publish_diagnostics()
+
+    def _diagnostic_status(self, note=None):
+        s = self._controller.status()
+        c = self._controller.config
+        d = DiagnosticStatus()
+        d.level = _LEVELS[s.state]
+        d.name = f'{self.get_fully_qualified_name()}: {self._joint}'
+        d.hardware_id = self._joint
+        d.message = f'{s.state}: {note or s.message}'
+        values = [
+            ('state', s.state), ('target', s.target), ('position', s.position),
+            ('error', s.error), ('progress', s.progress), ('steps_commanded', s.steps_commanded),
+            ('bursts', s.bursts), ('dc_level', s.dc_level), ('step_forward', s.step_forward),
+            ('step_backward', s.step_backward), ('elapsed', s.elapsed), ('stamp', s.stamp),
+            ('tolerance', c.tolerance),
+        ]
+        d.values = [KeyValue(key=k, value=v if isinstance(v, str) else
+                             (str(v) if isinstance(v, int) else f'{v:.12g}'))
+                    for k, v in values]
+        return d
+
+    def _publish_status(self, note=None):
+        self._status_pub.publish(self._diagnostic_status(note))
+        self._published_state = self._controller.state
+
+    def _publish_diagnostics(self):
+        msg = DiagnosticArray()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.status = [self._diagnostic_status()]
+        self._diag_pub.publish(msg)
+
+    # ------------------------------------------------------------------ parameters
+    def _proposed(self, params):
+        values = {n: self.get_parameter(n).value for n in ctl.CONFIG_SPECS}
+        node = {n: self.get_parameter(n).value for n in _NODE_FLOATS}
+        for p in params:
+            if p.name in values:
+                values[p.name] = p.value
+            elif p.name in node:
+                node[p.name] = p.value
+        return values, node
+
+    def _validate_parameters(self, params):
+        values, node = self._proposed(params)
+        try:
+            ctl.ControllerConfig(**values)
+        except ParameterError as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        for name, (_, unit, _, lo, hi) in _NODE_FLOATS.items():
+            v = node[name]
+            if not (isinstance(v, float) and math.isfinite(v) and lo <= v <= hi):
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'parameter {name!r} = {v!r} is out of range: must be >= {lo:g} and '
+                           f'<= {hi:g} {unit}')
+        for p in params:
+            if p.name == 'joint_name' and not (isinstance(p.value, str) and p.value):
+                return SetParametersResult(
+                    successful=False,
+                    reason=f"parameter 'joint_name' = {p.value!r}: must be a non-empty string")
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, params):
+        names = {p.name for p in params}
+        if names & set(ctl.CONFIG_SPECS):
+            values, _ = self._proposed(params)
+            old = self._controller.config
+            new = ctl.ControllerConfig(**values)
+            self._controller.config = new
+            if (new.coarse_frequency, new.coarse_duty) != (old.coarse_frequency,
+                                                           old.coarse_duty):
+                # the guess belongs to one drive: a new coarse drive starts from a new guess
+                self._controller.set_table(self._table(new))
+        if 'feedback_timeout' in names:
+            self._feedback_timeout = self.get_parameter('feedback_timeout').value
+        if 'joint_name' in names:
+            self._joint = self.get_parameter('joint_name').value
+        if 'status_rate' in names:
+            self.destroy_timer(self._status_timer)
+            self._status_timer = self.create_timer(
+                1.0 / self.get_parameter('status_rate').value, self._publish_status,
+                clock=self._steady)
+
+
+def main(args=None):
+    """
+    Run the node until SIGINT or shutdown (exit status 0), 1 on bad start-up parameters.
+
+    Parameters
+    ----------
+    args : list of str, optional
+        Command line (default ``sys.argv``), ROS arguments after ``--ros-args``.
+
+    Returns
+    -------
+    int
+        Exit status.
+
+    """
+    argv = list(sys.argv if args is None else args)
+    parser = argparse.ArgumentParser(
+        prog='controller_node', formatter_class=argparse.RawDescriptionHelpFormatter,
+        description='Step-count position controller of the piezo stick-slip motor: subscribes '
+                    'target, joint_command and joint_states, publishes drive, ~/status and '
+                    '/diagnostics; service ~/stop.',
+        epilog=__doc__.split('Interfaces')[0].split('\n', 2)[2])
+    parser.parse_args(remove_ros_args(args=argv)[1:])
+    rclpy.init(args=argv)
+    try:
+        node = ControllerNode()
+    except (ParameterError, ParameterException) as error:
+        rclpy.logging.get_logger('controller_node').fatal(f'bad start-up parameters: {error}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
