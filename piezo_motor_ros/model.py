@@ -115,7 +115,7 @@ class MotorModel:
     # ---------------------------------------------------------------- properties
     @property
     def params(self):
-        """The model parameters (:class:`MotorParams`)."""
+        """Model parameters (:class:`MotorParams`)."""
         return self._params
 
     @params.setter
@@ -131,7 +131,7 @@ class MotorModel:
 
     @property
     def integrator(self):
-        """The backend name, ``'fast'`` or ``'reference'``."""
+        """Backend name, ``'fast'`` or ``'reference'``."""
         return self._integrator
 
     @property
@@ -150,12 +150,12 @@ class MotorModel:
 
     @property
     def drive(self):
-        """The :class:`~piezo_motor_ros.drive.Drive` generating the voltage."""
+        """Drive (:class:`~piezo_motor_ros.drive.Drive`) generating the voltage."""
         return self._drive
 
     @property
     def time(self):
-        """Simulated time [s] the model has been advanced to."""
+        """Time [s] the model has been advanced to."""
         return self._drive.time
 
     @property
@@ -193,7 +193,7 @@ class MotorModel:
     # ---------------------------------------------------------------- commands
     def command(self, cmd):
         """
-        Validate and apply a drive command (at the end of a running sawtooth period).
+        Validate and apply a drive command, at the end of a running sawtooth period.
 
         Parameters
         ----------
@@ -283,4 +283,3 @@ class MotorModel:
             self._hint = result.stats
             return result
         return reference.integrate(self._params, self._state, segments, times, self._load)
-

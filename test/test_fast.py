@@ -10,13 +10,12 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose
-import pytest
-
 from piezo_motor_ros import fast, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import COL_THETA_S
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.params import MotorParams
+import pytest
 
 #: The issue's accuracy requirement on the final rotor angle.
 RTOL = 0.005

@@ -1,0 +1,113 @@
+"""The ``simulate`` command: arguments, JSON summary, CSV output and bad input (exit 2)."""
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+from numpy.testing import assert_allclose
+from piezo_motor_ros import experiments, paper
+from piezo_motor_ros.drive import DriveCommand
+from piezo_motor_ros.simulate import main
+import pytest
+
+JSON_KEYS = {'final_angle_rad', 'final_angle_deg', 'mean_velocity_rad_s', 'stator_peak_rad',
+             'regime', 'sim_time_s', 'wall_time_s', 'real_time_factor'}
+
+
+def run_json(capsys, *argv):
+    assert main(list(argv) + ['--json']) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_json_summary_of_fig11_case(capsys):
+    out = run_json(capsys, '--amplitude', '480', '--frequency', '200', '--cycles', '5')
+    assert JSON_KEYS <= set(out)
+    assert out['sim_time_s'] == pytest.approx(0.025)
+    assert_allclose(out['final_angle_deg'], paper.FIG11_SIMULATION_DEG[200.0], rtol=0.02)
+    assert_allclose(out['final_angle_rad'], math.radians(out['final_angle_deg']), rtol=1e-12)
+    # the stator peak is the quasi-static twist at 480 V
+    assert_allclose(out['stator_peak_rad'], 480 * 3.72e-4 / 342.7, rtol=0.01)
+    assert out['regime'] == 'stick-slip'
+    assert out['real_time_factor'] > 0
+
+
+def test_same_result_as_the_library(capsys):
+    out = run_json(capsys, '--amplitude', '320', '--frequency', '100', '--duration', '0.05',
+                   '--load-torque', '5e-6')
+    lib = experiments.run(DriveCommand(320.0, 100.0), 0.05, [0.05], load_torque=5e-6)
+    assert_allclose(out['final_angle_rad'], lib.final_angle, rtol=1e-3)
+
+
+def test_duration_beyond_the_burst_holds_still(capsys):
+    # a 2-cycle burst, then 0 V: once the last fall has rung down the rotor only creeps by
+    # the bristle relaxing (a fraction of g = 1e-6 rad)
+    at_30ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
+                       '--duration', '0.03')
+    at_40ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
+                       '--duration', '0.04')
+    assert at_40ms['sim_time_s'] == pytest.approx(0.04)
+    assert_allclose(at_40ms['final_angle_rad'], at_30ms['final_angle_rad'], rtol=0, atol=1e-7)
+    assert abs(at_40ms['mean_velocity_rad_s']) < 1e-5
+
+
+def test_param_override_and_reference_integrator(capsys):
+    fast = run_json(capsys, '--amplitude', '480', '--frequency', '1000', '--cycles', '2',
+                    '--param', 'sigma1_velocity_dependent=true', '--param', 't_coulomb=2.0e-4')
+    ref = run_json(capsys, '--amplitude', '480', '--frequency', '1000', '--cycles', '2',
+                   '--param', 'sigma1_velocity_dependent=true', '--param', 't_coulomb=2.0e-4',
+                   '--integrator', 'reference')
+    assert_allclose(fast['final_angle_rad'], ref['final_angle_rad'], rtol=0.005)
+
+
+def test_csv_output(tmp_path, capsys):
+    path = tmp_path / 'run.csv'
+    assert main(['--amplitude', '480', '--frequency', '500', '--cycles', '3', '--output',
+                 str(path)]) == 0
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == ['t_s', 'voltage_V', 'stator_angle_rad', 'rotor_angle_rad',
+                       'rotor_velocity_rad_s', 'friction_torque_Nm']
+    data = [[float(v) for v in r] for r in rows[1:]]
+    assert 1000 < len(data) <= 20001 + 4
+    assert data[0][0] == 0.0 and data[-1][0] == pytest.approx(0.006)
+    assert all(b[0] > a[0] for a, b in zip(data, data[1:]))
+    assert max(r[1] for r in data) == pytest.approx(480.0, rel=1e-3)
+    assert 'written to' in capsys.readouterr().out
+
+
+@pytest.mark.parametrize('argv, names', [
+    (['--amplitude', '700', '--frequency', '100', '--cycles', '1'], ['amplitude', '640']),
+    (['--amplitude', '480', '--frequency', '-5', '--cycles', '1'], ['frequency']),
+    (['--amplitude', '480', '--frequency', '100', '--duty', '1.5', '--cycles', '1'],
+     ['duty', '1']),
+    (['--amplitude', '480', '--frequency', '100', '--direction', '0', '--cycles', '1'],
+     ['direction']),
+    (['--amplitude', '480', '--frequency', '100'], ['--duration', '--cycles']),
+    (['--amplitude', '480', '--frequency', '0', '--cycles', '3'], ['--cycles', '--duration']),
+    (['--amplitude', '480', '--frequency', '100', '--duration', '-1'], ['--duration']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--param', 'sigma0=-1'],
+     ['sigma0', '-1']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--param', 'bogus=1'],
+     ['bogus']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--load-torque', 'nan'],
+     ['--load-torque']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--params-file',
+      '/nonexistent.yaml'], ['nonexistent']),
+])
+def test_bad_arguments_exit_2_naming_them(argv, names, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    for name in names:
+        assert name in err, err
+
+
+def test_runs_as_a_module():
+    res = subprocess.run([sys.executable, '-m', 'piezo_motor_ros.simulate', '--amplitude',
+                          '480', '--frequency', '200', '--cycles', '1', '--json'],
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout)['final_angle_rad'] > 0
