@@ -63,7 +63,7 @@ class Run:
 
     @property
     def real_time_factor(self):
-        """Simulated seconds per wall-clock second."""
+        """Ratio of simulated to wall-clock time."""
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
 
 

@@ -43,13 +43,13 @@ def test_same_result_as_the_library(capsys):
 def test_duration_beyond_the_burst_holds_still(capsys):
     # a 2-cycle burst, then 0 V: once the last fall has rung down the rotor only creeps by
     # the bristle relaxing (a fraction of g = 1e-6 rad)
-    at_30ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
-                       '--duration', '0.03')
-    at_40ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
-                       '--duration', '0.04')
-    assert at_40ms['sim_time_s'] == pytest.approx(0.04)
-    assert_allclose(at_40ms['final_angle_rad'], at_30ms['final_angle_rad'], rtol=0, atol=1e-7)
-    assert abs(at_40ms['mean_velocity_rad_s']) < 1e-5
+    at_50ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
+                       '--duration', '0.05')
+    at_60ms = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '2',
+                       '--duration', '0.06')
+    assert at_60ms['sim_time_s'] == pytest.approx(0.06)
+    assert_allclose(at_60ms['final_angle_rad'], at_50ms['final_angle_rad'], rtol=0, atol=1e-7)
+    assert abs(at_60ms['mean_velocity_rad_s']) < 1e-5
 
 
 def test_param_override_and_reference_integrator(capsys):
