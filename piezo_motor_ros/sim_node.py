@@ -449,7 +449,8 @@ class SimNode(Node):
         self.get_logger().info(
             f'simulating joint {self._joint!r} in time_mode {cfg["time_mode"]!r}, '
             f'batches of {self._batch * 1e3:g} ms, joint_states at {cfg["publish_rate"]:g} Hz, '
-            f'vibrometer at {self._vib.sample_rate:g} Hz; drive: {describe_command(startup)}')
+            f'vibrometer at {self._vib.sample_rate:g} Hz; start-up drive: '
+            f'{describe_command(self._last_command)}')
 
     # ================================================================ public state
     @property
@@ -684,7 +685,8 @@ class SimNode(Node):
             try:
                 if name in PARAMETER_SPECS:
                     value = p.value
-                    if isinstance(value, int) and not isinstance(value, bool):
+                    if (PARAMETER_SPECS[name].type is float and isinstance(value, int)
+                            and not isinstance(value, bool)):
                         value = float(value)
                     model_changes[name] = PARAMETER_SPECS[name].check(value)
                 elif name in NODE_PARAMETERS:

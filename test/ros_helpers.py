@@ -305,17 +305,25 @@ class Recorder:
     ----------
     msgs : list
         Messages in order of arrival.
+    arrivals : list
+        System time [ns] at which each message was taken (``time.time_ns()``).
 
     """
 
     def __init__(self, node, msg_type, topic, qos=None):
         self.msgs = []
+        self.arrivals = []
         self.subscription = node.create_subscription(
-            msg_type, topic, self.msgs.append, reliable_qos() if qos is None else qos)
+            msg_type, topic, self._take, reliable_qos() if qos is None else qos)
+
+    def _take(self, msg):
+        self.arrivals.append(time.time_ns())
+        self.msgs.append(msg)
 
     def clear(self):
         """Forget the messages received so far."""
         self.msgs.clear()
+        self.arrivals.clear()
 
     @property
     def last(self):

@@ -1,0 +1,471 @@
+"""
+``sim_node`` over real rclpy and Fast DDS on loopback, in this run's own ROS domain.
+
+The reference for the motion is the physics core itself (:class:`MotorModel` run directly for
+the same drive). Simulated-time runs use ``time_mode: sim`` with ``real_time_factor: 0`` (fast
+and reproducible); the stream and fuzz tests run in wall mode, which is what they are about.
+Listeners spin in a background thread (see ros_helpers), the nodes under test in this thread.
+"""
+
+import math
+import signal
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+from piezo_motor_ros.drive import DriveCommand
+from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.params import MotorParams
+from piezo_motor_ros.sim_node import SimNode
+from piezo_motor_ros.vibrometer import decode_chunks
+import pytest
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from ros_helpers import best_effort_qos, Graph, overrides, Recorder, reliable_qos
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+FORWARD = {'drive__amplitude': 480.0, 'drive__frequency': 100.0, 'drive__duty': 0.0}
+# a light vibrometer where the test is not about it
+LIGHT_VIB = {'vibrometer__sample_rate': 10000.0, 'vibrometer__bandwidth': 2000.0}
+SIM = {'time_mode': 'sim', 'real_time_factor': 0.0}
+
+
+@pytest.fixture
+def graph(rclpy_context):
+    g = Graph(rclpy_context)
+    yield g
+    g.close()
+
+
+def _ns(msg):
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _latest_ns(states):
+    """Stamp of the latest joint state received, -1 before the first."""
+    last = states.last
+    return -1 if last is None else _ns(last)
+
+
+def _sim_node(graph, namespace='', **params):
+    return graph.add(SimNode(context=graph.context, namespace=namespace,
+                             parameter_overrides=overrides(**params)))
+
+
+def _probe(graph, name='probe'):
+    return graph.add_background(Node(name, context=graph.context))
+
+
+def _wait_matched(publisher, count=1, timeout=10.0):
+    """Wait for discovery without spinning the node under test (its timer must not run)."""
+    deadline = time.monotonic() + timeout
+    while publisher.get_subscription_count() < count:
+        assert time.monotonic() < deadline, f'{publisher.topic_name} found no subscriber'
+        time.sleep(0.01)
+
+
+def _joint_at(states, t_ns):
+    for msg in states.msgs:
+        if _ns(msg) == t_ns:
+            return msg
+    raise AssertionError(f'no joint state stamped {t_ns} ns')
+
+
+def _reference_angle(direction=1, load=0.0, t_end=1.0):
+    model = MotorModel(MotorParams())
+    model.load_torque = load
+    model.command(DriveCommand(480.0, 100.0, 0.0, direction, 0))
+    return float(model.advance(t_end).theta_rotor[-1])
+
+
+def _diagnostics(recorder, node_name):
+    """Key-value dict of the latest status of a node."""
+    for msg in reversed(recorder.msgs):
+        for status in msg.status:
+            if status.name == f'{node_name}: motor':
+                return {kv.key: kv.value for kv in status.values}
+    return None
+
+
+# ------------------------------------------------------------------ motion
+@pytest.mark.parametrize('direction,load', [(1, 0.0), (-1, 0.0), (1, 1e-5)],
+                         ids=['forward', 'reverse', 'loaded'])
+def test_joint_advances_as_the_physics_core_predicts(graph, direction, load):
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    node = _sim_node(graph, **SIM, **FORWARD, **LIGHT_VIB, drive__direction=direction,
+                     load_torque=load)
+    _wait_matched(node._js_pub)
+    assert graph.spin_until(lambda: _latest_ns(states) >= 1_000_000_000, 60.0)
+    msg = _joint_at(states, 1_000_000_000)
+    assert msg.name == ['piezo_rotor', 'piezo_rotor_stator']
+    angle = msg.position[0]
+    expected = _reference_angle(direction, load)
+    forward = _reference_angle()
+    assert angle == pytest.approx(expected, rel=0.02)
+    assert forward > 0.02  # 0.044 rad in 1 s: a real motion, not noise
+    if direction == -1:
+        assert angle == pytest.approx(-forward, rel=0.02)
+    if load:
+        assert 0.0 < angle < 0.9 * forward  # stall is near 1.8e-5 N·m
+
+
+def _mean_velocity(states, t0_ns, t1_ns):
+    a, b = _joint_at(states, t0_ns), _joint_at(states, t1_ns)
+    return (b.position[0] - a.position[0]) / ((t1_ns - t0_ns) * 1e-9)
+
+
+def test_drive_and_load_topics_move_reverse_and_slow_the_joint(graph):
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', best_effort_qos())
+    load = probe.create_publisher(Float64, '/load_torque', reliable_qos(10))
+    node = _sim_node(graph, **SIM, **LIGHT_VIB)
+    _wait_matched(node._js_pub)
+    assert graph.wait_for_subscribers(drive) and graph.wait_for_subscribers(load)
+
+    def measure(publish, key):
+        before = node.counts[key]
+        publish()
+        assert graph.spin_until(lambda: node.counts[key] > before, 10.0)
+        # the change applies at the end of the running 10 ms period: skip 0.1 s, then measure
+        start = (int(node.model.time * 500) + 50) * 2_000_000
+        end = start + 200_000_000
+        assert graph.spin_until(lambda: _latest_ns(states) >= end, 60.0)
+        return _mean_velocity(states, start, end)
+
+    forward = measure(lambda: drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0])),
+                      'drive_accepted')
+    # the physics core's mean speed: its advance over whole periods
+    step = _reference_angle(t_end=0.3) - _reference_angle(t_end=0.1)
+    assert forward == pytest.approx(step / 0.2, rel=0.05)
+    slowed = measure(lambda: load.publish(Float64(data=1e-5)), 'load_torque_accepted')
+    assert 0.0 < slowed < 0.9 * forward
+    reverse = measure(lambda: drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, -1.0])),
+                      'drive_accepted')
+    assert reverse < -0.5 * forward
+
+
+def test_enable_and_reset_services(graph):
+    probe = _probe(graph)
+    enable = probe.create_client(SetBool, '/sim_node/enable')
+    reset = probe.create_client(Trigger, '/sim_node/reset')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    node = _sim_node(graph, **SIM, **FORWARD, **LIGHT_VIB)
+    assert graph.spin_until(lambda: node.model.time >= 0.2)
+    assert graph.call(enable, SetBool.Request(data=False)).success
+    assert graph.spin_until(lambda: node.model.drive.mode == 'idle', 10.0)
+    assert node.model.drive.voltage_at_clock == 0.0
+    graph.wait_for_subscribers(drive)
+    drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0]))
+    assert graph.spin_until(lambda: node.counts['drive_rejected_disabled'] == 1, 10.0)
+    assert node.model.drive.active is None
+    assert graph.call(enable, SetBool.Request(data=True)).success
+    drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0]))
+    assert graph.spin_until(lambda: node.counts['drive_accepted'] == 1, 10.0)
+    assert graph.spin_until(lambda: node.model.state[2] > 0.02, 30.0)
+    response = graph.call(reset, Trigger.Request())
+    assert response.success
+    # at rest at 0 (the model ran on for a few batches while the response came back)
+    assert abs(node.model.state[2]) < 1e-12 and node.model.drive.mode == 'idle'
+
+
+# ------------------------------------------------------------------ vibrometer
+def test_vibrometer_stream_has_no_gap_and_integrates_to_the_joint_motion(graph):
+    probe = _probe(graph)
+    chunks = Recorder(probe, Float64MultiArray, '/vibrometer')
+    states = Recorder(probe, JointState, '/joint_states')
+    node = _sim_node(graph, **FORWARD)  # wall mode, 100 kHz
+    _wait_matched(node._vib_pub)
+    _wait_matched(node._js_pub)
+    two_s = 200_000
+    assert graph.spin_until(
+        lambda: chunks.msgs and decode_chunks(chunks.msgs[-1:]).index[-1] >= two_s, 30.0)
+    graph.spin_for(0.1)
+    series = decode_chunks(list(chunks.msgs))
+    assert series.sample_rate == 100000.0 and series.radius == 0.001
+    assert series.gaps.shape == (0, 2), f'gaps: {series.gaps}'
+    assert series.duplicates == 0
+    assert series.index[0] == 0
+    np.testing.assert_array_equal(series.index, np.arange(series.index.size))
+    np.testing.assert_array_equal(np.diff(series.stamp_ns), 10_000)
+    assert np.all(np.isfinite(series.velocity)) and np.all(np.isfinite(series.displacement))
+    # stamps are true simulated times: no sample arrives stamped in the future
+    for msg, arrival in zip(list(chunks.msgs), list(chunks.arrivals)):
+        last = decode_chunks([msg]).stamp_ns[-1]
+        assert last <= arrival
+    # the joint and the vibrometer share the time axis: sample 0 is the first joint state
+    first = states.msgs[0]
+    assert _ns(first) == series.t0_ns and first.position[0] == 0.0
+    end_ns = series.t0_ns + 2_000_000_000
+    end = _joint_at(states, end_ns)
+    k = int(np.searchsorted(series.stamp_ns, end_ns))
+    assert series.stamp_ns[k] == end_ns
+    travelled = 0.001 * (end.position[0] - first.position[0])
+    integral = np.sum(series.velocity[1:k + 1]) / series.sample_rate
+    assert travelled > 5e-5  # 0.09 rad at 1 mm
+    assert integral == pytest.approx(travelled, rel=0.01)
+
+
+# ------------------------------------------------------------------ bad input
+def _fuzz_drive(rng):
+    """Return (data, valid) for one drive message."""
+    amp, freq = rng.uniform(0.0, 640.0), rng.choice([0.0, rng.uniform(1.0, 2000.0)])
+    duty, direction = rng.uniform(0.0, 1.0), float(rng.choice([-1.0, 1.0]))
+    data = [amp, freq, duty, direction]
+    if rng.uniform() < 0.5:
+        data.append(float(rng.integers(0, 10)))
+    if rng.uniform() < 0.5:
+        return data, True
+    kind = rng.integers(0, 9)
+    if kind == 0:
+        return data[:int(rng.choice([0, 1, 2, 3]))] + [], False
+    if kind == 1:
+        return data[:4] + [1.0, 2.0], False
+    field = int(rng.integers(0, len(data)))
+    bad = {0: [-1.0, 641.0, 1e9, math.nan, math.inf],
+           1: [-1.0, 20001.0, math.nan, -math.inf],
+           2: [-0.1, 1.5, math.nan],
+           3: [0.0, 2.0, 0.5, math.nan],
+           4: [-1.0, 2.5, math.inf]}[field]
+    data[field] = float(rng.choice(bad))
+    return data, False
+
+
+def _fuzz_parameters(rng):
+    """Return (parameters, valid) for one atomic parameter set."""
+    base = MotorParams()
+    scale = rng.uniform(0.8, 1.2)
+    valid = [
+        [Parameter('k_theta', value=base.k_theta * scale)],
+        [Parameter('sigma1', value=base.sigma1 * scale),
+         Parameter('sigma0', value=base.sigma0 * scale)],
+        [Parameter('t_static', value=2.6e-4 * scale),
+         Parameter('t_coulomb', value=2.2e-4 * scale)],
+        [Parameter('publish_rate', value=int(rng.integers(200, 1000)))],  # int for a double
+        [Parameter('vibrometer.noise_density', value=1e-6 * scale)],
+        [Parameter('sigma1_velocity_dependent', value=bool(rng.integers(0, 2)))],
+    ]
+    invalid = [
+        [Parameter('k_theta', value=-1.0)],
+        [Parameter('k_theta', value=math.nan)],
+        [Parameter('sigma0', value=1e9)],
+        [Parameter('k_theta', value=base.k_theta * scale), Parameter('i_rotor', value=0.0)],
+        [Parameter('t_coulomb', value=1e-3)],  # > t_static (at most 3.1e-4 here)
+        [Parameter('time_mode', value='sim')],
+        [Parameter('joint_name', value='other')],
+        [Parameter('publish_rate', value=0.0)],
+        [Parameter('publish_rate', value='fast')],
+        [Parameter('sigma1_velocity_dependent', value=1)],
+        [Parameter('no_such_parameter', value=1.0)],
+        [Parameter('integrator.max_step', value=1.0)],
+    ]
+    if rng.uniform() < 0.5:
+        return valid[rng.integers(len(valid))], True
+    return invalid[rng.integers(len(invalid))], False
+
+
+def test_fuzzed_commands_and_parameters(graph):
+    rng = np.random.default_rng(20240613)
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    chunks = Recorder(probe, Float64MultiArray, '/vibrometer')
+    diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    load = probe.create_publisher(Float64, '/load_torque', best_effort_qos())
+    set_params = probe.create_client(SetParametersAtomically,
+                                     '/sim_node/set_parameters_atomically')
+    node = _sim_node(graph, **LIGHT_VIB)  # wall mode
+    assert graph.wait_for_subscribers(drive) and graph.wait_for_subscribers(load)
+    expected = dict.fromkeys(('drive_accepted', 'drive_rejected', 'load_torque_accepted',
+                              'load_torque_rejected', 'parameters_accepted',
+                              'parameters_rejected'), 0)
+    last_valid = None
+    valid_params = {}
+
+    def send_drive(data, valid):
+        nonlocal last_valid
+        key = 'drive_accepted' if valid else 'drive_rejected'
+        expected[key] += 1
+        drive.publish(Float64MultiArray(data=data))
+        assert graph.spin_until(lambda: node.counts[key] == expected[key], 10.0), (data, key)
+        if valid:
+            last_valid = DriveCommand(*data).validate(640.0, 20000.0)
+
+    for _ in range(1000):
+        kind = rng.uniform()
+        if kind < 0.6:
+            send_drive(*_fuzz_drive(rng))
+        elif kind < 0.8:
+            valid = rng.uniform() < 0.5
+            value = rng.uniform(-1e-4, 1e-4) if valid else rng.choice(
+                [math.nan, math.inf, -math.inf])
+            key = 'load_torque_accepted' if valid else 'load_torque_rejected'
+            expected[key] += 1
+            load.publish(Float64(data=float(value)))
+            assert graph.spin_until(lambda: node.counts[key] == expected[key], 10.0)
+        else:
+            parameters, valid = _fuzz_parameters(rng)
+            request = SetParametersAtomically.Request(
+                parameters=[p.to_parameter_msg() for p in parameters])
+            result = graph.call(set_params, request).result
+            assert result.successful == valid, ([(p.name, p.value) for p in parameters],
+                                                result.reason)
+            if not valid:
+                assert result.reason
+            else:
+                valid_params.update({p.name: p.value for p in parameters})
+            expected['parameters_accepted' if valid else 'parameters_rejected'] += 1
+            assert node.counts['parameters_rejected'] == expected['parameters_rejected']
+    # end on a known continuous command, then more garbage
+    send_drive([480.0, 100.0, 0.0, 1.0], True)
+    for data in ([480.0, math.nan, 0.0, 1.0], [700.0, 100.0, 0.0, 1.0], [1.0, 2.0]):
+        send_drive(data, False)
+
+    counts = node.counts
+    assert {k: counts[k] for k in expected} == expected
+    assert counts['integrator_errors'] == 0
+    # diagnostics count the same
+    published = len(diagnostics.msgs)
+    assert graph.spin_until(lambda: len(diagnostics.msgs) > published + 1, 5.0)
+    values = _diagnostics(diagnostics, '/sim_node')
+    assert int(values['rejected_drive']) == expected['drive_rejected']
+    assert int(values['rejected_load_torque']) == expected['load_torque_rejected']
+    assert int(values['rejected_parameters']) == expected['parameters_rejected']
+    # the last valid command and parameters rule
+    assert node.last_command == last_valid
+    assert last_valid in (node.model.drive.active, node.model.drive.pending)
+    for name, value in valid_params.items():
+        if hasattr(node.model.params, name):
+            assert getattr(node.model.params, name) == value
+        else:
+            assert node.get_parameter(name).value == value
+    assert values['last_valid_drive'] == '480 V, 100 Hz, duty 0, direction +1, continuous'
+    start = node.model.state[2]
+    assert graph.spin_until(lambda: node.model.state[2] > start + 0.005, 30.0)
+    # nothing non-finite ever went out
+    for msg in list(states.msgs):
+        assert np.all(np.isfinite(msg.position)) and np.all(np.isfinite(msg.velocity))
+        assert np.all(np.isfinite(msg.effort))
+    series = decode_chunks(list(chunks.msgs))
+    assert np.all(np.isfinite(series.velocity)) and np.all(np.isfinite(series.displacement))
+    assert series.gaps.shape == (0, 2)
+
+
+def test_parameter_sets_are_applied_atomically(graph):
+    node = _sim_node(graph, **SIM, **LIGHT_VIB)
+    graph.spin_until(lambda: node.model.time > 0.05)
+    before = node.model.params
+    result = node.set_parameters_atomically([Parameter('sigma0', value=300.0),
+                                             Parameter('t_coulomb', value=3e-4)])
+    assert not result.successful
+    assert 't_coulomb' in result.reason and 't_static' in result.reason
+    assert node.model.params == before
+    result = node.set_parameters_atomically([Parameter('t_static', value=3.5e-4),
+                                             Parameter('t_coulomb', value=3e-4)])
+    assert result.successful
+    assert (node.model.params.t_static, node.model.params.t_coulomb) == (3.5e-4, 3e-4)
+    result = node.set_parameters([Parameter('k_theta', value=2e6)])[0]
+    assert not result.successful and '342' not in result.reason and 'k_theta' in result.reason
+    assert node.counts['parameters_rejected'] == 2
+    assert node.counts['parameters_accepted'] == 1
+
+
+# ------------------------------------------------------------------ graph
+def test_two_nodes_in_two_namespaces_stay_independent(graph):
+    probe = _probe(graph)
+    drive1 = probe.create_publisher(Float64MultiArray, '/axis1/drive', reliable_qos(10))
+    load2 = probe.create_publisher(Float64, '/axis2/load_torque', reliable_qos(10))
+    reset2 = probe.create_client(Trigger, '/axis2/sim_node/reset')
+    states1 = Recorder(probe, JointState, '/axis1/joint_states')
+    states2 = Recorder(probe, JointState, '/axis2/joint_states')
+    diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
+    axis1 = _sim_node(graph, 'axis1', joint_name='a1', **LIGHT_VIB)
+    axis2 = _sim_node(graph, 'axis2', joint_name='a2', **LIGHT_VIB)
+    assert graph.wait_for_subscribers(drive1) and graph.wait_for_subscribers(load2)
+    drive1.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0]))
+    load2.publish(Float64(data=1e-4))
+    assert graph.spin_until(lambda: axis1.counts['drive_accepted'] == 1, 10.0)
+    assert graph.spin_until(lambda: axis2.counts['load_torque_accepted'] == 1, 10.0)
+    assert graph.spin_until(lambda: axis1.model.state[2] > 0.01, 30.0)
+    assert graph.call(reset2, Trigger.Request()).success
+    assert axis2.counts['drive_accepted'] == 0 and axis1.counts['load_torque_accepted'] == 0
+    assert axis1.model.load_torque == 0.0 and axis2.model.load_torque == 1e-4
+    presliding = 3 * 1e-4 / 260.0  # axis2's own load twists its bristle ~ load / sigma0
+    assert axis1.model.state[2] > 0.01 and abs(axis2.model.state[2]) < presliding
+    assert graph.spin_until(lambda: len(diagnostics.msgs) >= 4, 5.0)
+    names = {s.name for m in list(diagnostics.msgs) for s in m.status}
+    assert names == {'/axis1/sim_node: motor', '/axis2/sim_node: motor'}
+    topics = dict(probe.get_topic_names_and_types())
+    for name in ('/axis1/joint_states', '/axis2/joint_states', '/axis1/vibrometer',
+                 '/axis2/vibrometer', '/axis1/drive', '/axis2/load_torque'):
+        assert name in topics
+    assert '/clock' not in topics  # wall mode publishes no clock
+    assert {m.name[0] for m in list(states1.msgs)} == {'a1'}
+    assert {m.name[0] for m in list(states2.msgs)} == {'a2'}
+    assert max(abs(m.position[0]) for m in list(states2.msgs)) < presliding
+    assert axis1.set_parameters([Parameter('publish_rate', value=250.0)])[0].successful
+    assert axis2.get_parameter('publish_rate').value == 500.0
+
+
+# ------------------------------------------------------------------ simulated time
+def _sim_run(graph, name, t_end_ns):
+    probe = _probe(graph, name)
+    states = Recorder(probe, JointState, '/joint_states')
+    chunks = Recorder(probe, Float64MultiArray, '/vibrometer')
+    node = _sim_node(graph, **SIM, **FORWARD, **LIGHT_VIB, vibrometer__noise_density=1e-5)
+    _wait_matched(node._js_pub)
+    assert graph.spin_until(lambda: _latest_ns(states) >= t_end_ns, 60.0)
+    graph.remove(node)
+    return ([(_ns(m), m.position[0], m.velocity[0], m.effort[0]) for m in list(states.msgs)
+             if _ns(m) <= t_end_ns], decode_chunks(list(chunks.msgs)))
+
+
+def test_sim_time_drives_clock_followers_and_runs_are_reproducible(graph):
+    probe = _probe(graph)
+    clock = Recorder(probe, Clock, '/clock', best_effort_qos(1000))
+    follower = graph.add_background(Node('follower', context=graph.context,
+                                         parameter_overrides=overrides(use_sim_time=True)))
+    first, vib_first = _sim_run(graph, 'probe_a', 500_000_000)
+    assert len(clock.msgs) > 10
+    ticks = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in list(clock.msgs)]
+    assert np.all(np.diff(ticks) > 0) and ticks[-1] >= 500_000_000
+    # batches of 10 ms of simulated time
+    assert all(t % 10_000_000 == 0 for t in ticks)
+    graph.spin_for(0.2)
+    assert follower.get_clock().ros_time_is_active
+    assert follower.get_clock().now().nanoseconds == ticks[-1]
+    assert first[-1][0] <= ticks[-1]
+    second, vib_second = _sim_run(graph, 'probe_b', 500_000_000)
+    assert len(first) == 251
+    assert first == second
+    np.testing.assert_array_equal(vib_first.velocity[:5001], vib_second.velocity[:5001])
+
+
+# ------------------------------------------------------------------ installed executable
+def test_installed_executable_publishes_and_exits_cleanly_on_sigint(colcon_install, graph):
+    params = colcon_install.prefix / 'share' / 'piezo_motor_ros' / 'config' / 'motor.yaml'
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
+    proc = colcon_install.popen('sim_node', '--ros-args', '--params-file', str(params))
+    try:
+        assert graph.spin_until(lambda: len(states.msgs) >= 100 and diagnostics.msgs, 30.0), \
+            'the installed sim_node published nothing'
+        proc.send_signal(signal.SIGINT)
+        start = time.monotonic()
+        proc.wait(timeout=10.0)
+        elapsed = time.monotonic() - start
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out, err = proc.communicate(timeout=10.0)
+    assert proc.returncode == 0, f'exit status {proc.returncode}\nstderr:\n{err}'
+    assert elapsed < 2.0, f'took {elapsed:.2f} s to exit after SIGINT'
+    assert 'Traceback' not in err
+    assert _diagnostics(diagnostics, '/sim_node')['time_mode'] == 'wall'
+    assert states.msgs[0].name == ['piezo_rotor', 'piezo_rotor_stator']
