@@ -39,5 +39,7 @@
       radius: 0.001                   # radius of the measured spot on the rotor [m]
       noise_density: 0.0              # velocity noise density [(m/s)/sqrt(Hz)]
       bandwidth: 20000.0              # vibrometer low-pass bandwidth [Hz]
+      seed: 0                         # seed of the vibrometer noise generator [-]
     integrator:
       max_step: 2.0e-6                # largest step of the fast integrator [s]
+      batch_rate: 100.0               # simulation batches per second (wall timer rate) [Hz]

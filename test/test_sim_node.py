@@ -8,6 +8,7 @@ Listeners spin in a background thread (see ros_helpers), the nodes under test in
 """
 
 import math
+from pathlib import Path
 import signal
 import time
 
@@ -15,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.model import MotorModel
-from piezo_motor_ros.params import MotorParams
+from piezo_motor_ros.params import load_params, MotorParams, read_ros_parameters
 from piezo_motor_ros.sim_node import SimNode
 from piezo_motor_ros.vibrometer import decode_chunks
 import pytest
@@ -373,6 +374,22 @@ def test_parameter_sets_are_applied_atomically(graph):
     assert not result.successful and '342' not in result.reason and 'k_theta' in result.reason
     assert node.counts['parameters_rejected'] == 2
     assert node.counts['parameters_accepted'] == 1
+
+
+def test_shipped_params_file_is_valid_and_fully_used(graph):
+    path = Path(__file__).resolve().parents[1] / 'config' / 'motor.yaml'
+    node = graph.add(SimNode(context=graph.context,
+                             cli_args=['--ros-args', '--params-file', str(path)]))
+    flat = read_ros_parameters(path)
+    for name, value in flat.items():
+        assert node.has_parameter(name), f'{name} in motor.yaml is not a sim_node parameter'
+        assert node.get_parameter(name).value == value, name
+    assert node.model.params == load_params(path)
+    read_only = {n for n in flat if node.describe_parameter(n).read_only}
+    assert read_only == {'joint_name', 'time_mode', 'max_frequency', 'load_torque',
+                         'drive.amplitude', 'drive.frequency', 'drive.duty', 'drive.direction',
+                         'drive.cycles', 'vibrometer.sample_rate', 'vibrometer.radius',
+                         'vibrometer.bandwidth', 'vibrometer.seed', 'integrator.batch_rate'}
 
 
 # ------------------------------------------------------------------ graph
