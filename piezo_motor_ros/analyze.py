@@ -21,6 +21,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import sys
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -40,8 +41,8 @@ PREDICTION_CYCLES = 10
 MAX_PLOT_POINTS = 20000
 
 DEFAULT_JOINT = 'piezo_rotor'
-#: Name of the stator joint, when the joint states carry it.
-STATOR_JOINT = 'piezo_stator'
+#: Suffix of the stator joint's name (sim_node publishes ``<joint>_stator`` beside the rotor).
+STATOR_SUFFIX = '_stator'
 #: Base names of the topics read (any namespace).
 TOPICS = ('joint_states', 'vibrometer', 'drive', 'load_torque', 'diagnostics')
 
@@ -275,7 +276,8 @@ def read_bag(path, namespace=None, joint=None):
         if joint not in names:
             continue
         k = names.index(joint)
-        stator = (_at(msg.position, names.index(STATOR_JOINT)) if STATOR_JOINT in names
+        stator_name = joint + STATOR_SUFFIX
+        stator = (_at(msg.position, names.index(stator_name)) if stator_name in names
                   else math.nan)
         rows.append((_stamp_ns(msg.header), log_time, _at(msg.position, k),
                      _at(msg.velocity, k), _at(msg.effort, k), stator))
@@ -442,10 +444,14 @@ def timeline(data, params, max_frequency=20000.0, override=None):
     def sim_time(log_ns):
         return float(np.interp(float(log_ns), logs, stamps))
 
-    start_drive, start_load, _ = _startup_settings(data.custom_data)
+    start_drive, start_load, node_params = _startup_settings(data.custom_data)
     events = []
     rejected = 0
     first_cmd = _to_command(start_drive, params, max_frequency) if start_drive else None
+    if not node_params:
+        # a bag of `ros2 bag record` has no start-up parameters: the node's diagnostics tell
+        # the drive and load in force, if they were reported before the first command
+        first_cmd, start_load = _reported_startup(data, sim_time, t0, first_cmd, start_load)
     if override is not None:
         first_cmd = override
     else:
@@ -471,6 +477,58 @@ def timeline(data, params, max_frequency=20000.0, override=None):
             load = value
     segments.append(Segment(t, max(t, t_end), cmd, load))
     return [s for s in segments if s.t_end > s.t_start or len(segments) == 1], rejected
+
+
+_DRIVE_TEXT = re.compile(r'^([-+.\deE]+) V, ([-+.\deE]+) Hz, duty ([-+.\deE]+), direction '
+                         r'([-+]\d+), (?:continuous|burst of (\d+) cycles)$')
+
+
+def parse_drive_text(text):
+    """
+    Parse sim_node's description of a drive (its diagnostics ``active_drive`` value).
+
+    Parameters
+    ----------
+    text : str
+        ``'480 V, 100 Hz, duty 0, direction +1, continuous'``, ``'DC hold at 10 V'``,
+        ``'stop (0 V)'`` or ``'none'``.
+
+    Returns
+    -------
+    DriveCommand or None
+        The command, None for ``'none'`` or an unknown text.
+
+    """
+    text = (text or '').strip()
+    if text == 'stop (0 V)':
+        return DriveCommand(0.0, 0.0, 0.0, 1, 0)
+    m = re.match(r'^DC hold at ([-+.\deE]+) V$', text)
+    if m:
+        return DriveCommand(float(m.group(1)), 0.0, 0.0, 1, 0)
+    m = _DRIVE_TEXT.match(text)
+    if m:
+        return DriveCommand(float(m.group(1)), float(m.group(2)), float(m.group(3)),
+                            int(m.group(4)), int(m.group(5) or 0))
+    return None
+
+
+def _reported_startup(data, sim_time, t0, first_cmd, start_load):
+    first_drive = min((sim_time(t) for t, _ in data.drive), default=math.inf)
+    first_load = min((sim_time(t) for t, _ in data.load_torque), default=math.inf)
+    for stamp, statuses in data.diagnostics:
+        t = (stamp - t0) * 1e-9
+        for values in statuses.values():
+            if 'active_drive' not in values:
+                continue
+            if first_cmd is None and t < first_drive:
+                first_cmd = parse_drive_text(values['active_drive'])
+            if t < first_load:
+                try:
+                    start_load = float(values.get('load_torque_Nm', start_load))
+                except ValueError:
+                    pass
+            return first_cmd, start_load
+    return first_cmd, start_load
 
 
 # ---------------------------------------------------------------------- stepping statistics
@@ -549,7 +607,8 @@ def _regime_reported(data, t0_ns, t_start, t_end):
             continue
         for values in statuses.values():
             regime = values.get('regime')
-            if regime:
+            # a window that saw no ramp says 'idle': no vote
+            if regime and regime != 'idle':
                 votes[regime] = votes.get(regime, 0) + 1
     return max(votes, key=votes.get) if votes else None
 

@@ -45,8 +45,9 @@ INSTALL_HINT = ('recording and analysis need the `rosbags` library, a pure-Pytho
 
 #: Topics never recorded: the ROS graph's own chatter.
 EXCLUDED_TOPICS = ('/rosout', '/parameter_events')
+DIAGNOSTICS = '/diagnostics'
 #: Absolute topics recorded besides those of the namespace.
-GLOBAL_TOPICS = ('/diagnostics', '/clock')
+GLOBAL_TOPICS = (DIAGNOSTICS, '/clock')
 
 #: Prefix of the keys this package puts in the bag's ``custom_data``.
 CUSTOM_PREFIX = 'piezo_motor_ros.'
@@ -184,6 +185,8 @@ class BagRecorder:
         self._connections = {}
         self._counts = {}
         self._tapped_publishers = set()
+        self._claimed = set()
+        self._tapped_nodes = set()
         self._writer = self._rb.Writer(
             self.path, version=BAG_VERSION,
             storage_plugin=getattr(self._rb.StoragePlugin, STORAGE_IDS[storage]))
@@ -202,6 +205,18 @@ class BagRecorder:
         """Messages written so far, by topic (a copy)."""
         with self._lock:
             return dict(self._counts)
+
+    @property
+    def claimed_topics(self):
+        """Topics fed by in-process taps (a subscriber must not record them again)."""
+        with self._lock:
+            return set(self._claimed)
+
+    @property
+    def tapped_nodes(self):
+        """Fully qualified names of the nodes attached with :meth:`attach`."""
+        with self._lock:
+            return set(self._tapped_nodes)
 
     @property
     def closed(self):
@@ -305,7 +320,7 @@ class BagRecorder:
             self._counts[topic] += 1
 
     # ------------------------------------------------------------------ in-process taps
-    def attach(self, node, publishers=True, subscriptions=True, parameters=True):
+    def attach(self, node, publishers=True, subscriptions=True, parameters=True, exclude=()):
         """
         Record everything ``node`` publishes (and receives) from now on, in process.
 
@@ -323,6 +338,9 @@ class BagRecorder:
             What to tap.
         parameters : bool
             Store the node's parameters in ``custom_data`` (key ``parameters.<node name>``).
+        exclude : iterable of str
+            Fully qualified topics not to tap (e.g. ``/diagnostics`` when other processes
+            publish it too and a subscriber records it).
 
         Returns
         -------
@@ -331,6 +349,8 @@ class BagRecorder:
 
         """
         clock = node.get_clock()
+        with self._lock:
+            self._tapped_nodes.add(node.get_fully_qualified_name())
 
         def stamp():
             return clock.now().nanoseconds
@@ -338,16 +358,20 @@ class BagRecorder:
         if publishers:
             for pub in list(node.publishers):
                 topic = pub.topic_name
-                if topic in EXCLUDED_TOPICS:
+                if topic in EXCLUDED_TOPICS or topic in exclude:
                     continue
                 self.add_topic(topic, message_type_name(pub.msg_type), pub.qos_profile)
-                self._tapped_publishers.add(topic)
+                with self._lock:
+                    self._tapped_publishers.add(topic)
+                    self._claimed.add(topic)
                 pub.publish = self._tap_publish(pub.publish, topic, stamp)
         if subscriptions:
             for sub in list(node.subscriptions):
                 topic = sub.topic_name
-                if topic in EXCLUDED_TOPICS or sub.raw:
+                if topic in EXCLUDED_TOPICS or topic in exclude or sub.raw:
                     continue
+                with self._lock:
+                    self._claimed.add(topic)
                 sub.callback = self._tap_callback(sub.callback, topic,
                                                   message_type_name(sub.msg_type), stamp)
         if parameters:
@@ -501,8 +525,10 @@ class RecordNode:
 
     def discover(self):
         """Subscribe to recordable topics that have appeared since the last look."""
+        claimed = self.recorder.claimed_topics
         for topic, types in self.node.get_topic_names_and_types():
-            if topic in self._subs or not types:
+            shared = topic == DIAGNOSTICS and topic in claimed
+            if topic in self._subs or (topic in claimed and not shared) or not types:
                 continue
             if self._wanted is not None and topic not in self._wanted:
                 continue
@@ -521,12 +547,24 @@ class RecordNode:
                 continue
             clock = self.node.get_clock()
 
-            def callback(data, _topic=topic):
+            def callback(data, _topic=topic, _shared=shared):
+                if _shared and self._from_tapped_node(data):
+                    return
                 self.recorder.write(_topic, data, clock.now().nanoseconds)
 
             self._subs[topic] = self.node.create_subscription(
                 msg_class, topic, callback, _subscription_qos(infos), raw=True)
             self.node.get_logger().info(f'recording {topic} ({msgtype})')
+
+    def _from_tapped_node(self, data):
+        # /diagnostics is shared by every node: an attached node's own statuses are already
+        # recorded by its tap (status names follow diagnostic_updater's "<node>: <task>")
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+
+        msg = deserialize_message(data, DiagnosticArray)
+        prefixes = tuple(n + ':' for n in self.recorder.tapped_nodes)
+        return bool(msg.status) and all(st.name.startswith(prefixes) for st in msg.status)
 
     @property
     def topics(self):
@@ -551,12 +589,13 @@ def main(argv=None):
     Parameters
     ----------
     argv : list of str, optional
-        Arguments (default ``sys.argv[1:]``); ``--ros-args ...`` go to rclpy.
+        Arguments (default ``sys.argv[1:]``); ``--ros-args ...`` go to rclpy (and to
+        ``sim_node`` with ``--with-sim-node``).
 
     Returns
     -------
     int
-        Exit status.
+        Exit status (1 when the bag cannot be created, 2 on a bad argument).
 
     """
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -566,26 +605,42 @@ def main(argv=None):
         argv, ros_args = argv[:k], argv[k:]
     parser = argparse.ArgumentParser(
         prog='record', description='Record every topic of the simulated motor (and '
-        '/diagnostics) into a rosbag2 bag, with KEEP_ALL QoS, until --duration or Ctrl-C.')
+        '/diagnostics) into a rosbag2 bag (MCAP by default) with KEEP_ALL QoS, until '
+        '--duration, --sim-duration or Ctrl-C. With --with-sim-node the motor runs in this '
+        'process and is recorded losslessly.',
+        epilog='examples:\n  record -o run1 --duration 10\n'
+        '  record -o run2 --with-sim-node --sim-duration 1.0 --ros-args --params-file '
+        'config/motor.yaml -p time_mode:=sim -p real_time_factor:=0.0 '
+        '-p drive.amplitude:=480.0 -p drive.frequency:=100.0',
+        formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--output', '-o', help='bag folder to create (default: '
                         'piezo_<date>-<time>)')
     parser.add_argument('--duration', type=float, help='stop after this many seconds of '
                         'wall time (default: until SIGINT/SIGTERM)')
-    parser.add_argument('--namespace', default='/', help='record the topics under this '
-                        'namespace, e.g. /axis1 (default: all)')
-    parser.add_argument('--topics', nargs='+', help='record only these topics (relative names '
-                        'resolve against --namespace)')
+    parser.add_argument('--namespace', help='record the topics under this namespace, e.g. '
+                        "/axis1 (default: all; with --with-sim-node: the node's namespace)")
+    parser.add_argument('--topics', nargs='+', help='record only these topics over DDS '
+                        '(relative names resolve against --namespace)')
     parser.add_argument('--storage', '-s', default=DEFAULT_STORAGE, choices=list(STORAGE_IDS),
                         help='storage plugin (default: mcap)')
     parser.add_argument('--use-sim-time', action='store_true', help='stamp the bag with /clock '
                         'time')
+    parser.add_argument('--with-sim-node', action='store_true', help='start sim_node in this '
+                        'process (settings from --ros-args) and record everything it publishes '
+                        'and receives through in-process taps: nothing can be dropped')
+    parser.add_argument('--sim-duration', type=float, help='with --with-sim-node: stop when '
+                        'the simulated time reaches this many seconds')
     args = parser.parse_args(argv)
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        parser.error(f'--duration = {args.duration!r} s: must be finite and > 0')
+    for name in ('duration', 'sim_duration'):
+        value = getattr(args, name)
+        if value is not None and not (math.isfinite(value) and value > 0):
+            parser.error(f'--{name.replace("_", "-")} = {value!r} s: must be finite and > 0')
+    if args.sim_duration is not None and not args.with_sim_node:
+        parser.error('--sim-duration needs --with-sim-node')
     output = args.output or default_bag_name()
     try:
         recorder = BagRecorder(output, args.storage, custom_data={
-            'namespace': args.namespace, 'command': ' '.join(['record'] + sys.argv[1:])})
+            'command': ' '.join(['record'] + argv + ros_args)})
     except RecordingError as exc:
         parser.exit(1, f'record: error: {exc}\n')
     return _spin_record(recorder, args, ros_args, output)
@@ -599,19 +654,32 @@ def _spin_record(recorder, args, ros_args, output):
     rclpy.init(args=['record'] + ros_args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    rec = RecordNode(recorder, args.namespace, args.topics, use_sim_time=args.use_sim_time)
     executor = SingleThreadedExecutor()
-    executor.add_node(rec.node)
-    sys.stderr.write(f'record: writing {output} ({args.storage}); Ctrl-C to stop\n')
-    deadline = None if args.duration is None else time.monotonic() + args.duration
-    last_report = time.monotonic()
+    sim = rec = None
+    status = 0
     try:
-        while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
-            executor.spin_once(timeout_sec=0.05)
-            if time.monotonic() - last_report >= 5.0:
-                last_report = time.monotonic()
-                total = sum(recorder.counts.values())
-                sys.stderr.write(f'record: {total} messages on {len(rec.topics)} topics\n')
+        namespace = args.namespace
+        if args.with_sim_node:
+            from piezo_motor_ros.params import ParameterError
+            from piezo_motor_ros.sim_node import SimNode
+            from rclpy.exceptions import ParameterException
+
+            try:
+                sim = SimNode()
+            except (ParameterError, ParameterException) as exc:
+                sys.stderr.write(f'record: error: bad sim_node parameters: {exc}\n')
+                stop.set()
+                status = 1
+            else:
+                recorder.attach(sim)
+                executor.add_node(sim)
+                namespace = namespace or sim.get_namespace()
+        namespace = namespace or '/'
+        recorder.set_custom_data('namespace', namespace)
+        rec = RecordNode(recorder, namespace, args.topics, use_sim_time=args.use_sim_time)
+        executor.add_node(rec.node)
+        sys.stderr.write(f'record: writing {output} ({args.storage}); Ctrl-C to stop\n')
+        _loop(executor, recorder, rec, sim, args, stop)
     except ExternalShutdownException:
         pass
     finally:
@@ -620,12 +688,33 @@ def _spin_record(recorder, args, ros_args, output):
             executor.spin_once(timeout_sec=0.0)
         recorder.close()
         executor.shutdown()
-        rec.destroy()
+        if rec is not None:
+            rec.destroy()
+        if sim is not None:
+            sim.destroy_node()
         rclpy.try_shutdown()
     counts = recorder.counts
-    sys.stderr.write(f'record: wrote {output}: ' + ', '.join(
-        f'{t} {n}' for t, n in sorted(counts.items())) + '\n')
-    return 0
+    sys.stderr.write(f'record: wrote {output}: ' + (', '.join(
+        f'{t} {n}' for t, n in sorted(counts.items())) or 'no messages') + '\n')
+    return status
+
+
+def _loop(executor, recorder, rec, sim, args, stop):
+    start = time.monotonic()
+    deadline = None if args.duration is None else start + args.duration
+    last_report = start
+    while not stop.is_set() and (deadline is None or time.monotonic() < deadline):
+        if sim is not None and args.sim_duration is not None \
+                and sim.model.time >= args.sim_duration - 1e-12:
+            break
+        executor.spin_once(timeout_sec=0.05)
+        now = time.monotonic()
+        if now - last_report >= 5.0:
+            last_report = now
+            sim_time = f', simulated {sim.model.time:.3f} s' if sim is not None else ''
+            sys.stderr.write(f'record: {sum(recorder.counts.values())} messages on '
+                             f'{len(recorder.counts)} topics after {now - start:.0f} s'
+                             f'{sim_time}\n')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,302 @@
+"""
+Tests of the built-in recorder: sim_node runs recorded as rosbag2 bags, nothing dropped.
+
+Real rclpy and Fast DDS on loopback in the isolated domain of conftest.py; the bags are read
+back with ``rosbags`` and with the independent ``mcap`` reader (``mcap-ros2-support``).
+"""
+
+import collections
+import os
+from pathlib import Path
+import subprocess
+import sys
+
+import numpy as np
+import piezo_motor_ros
+from piezo_motor_ros.recording import BagRecorder, RecordNode
+from piezo_motor_ros.sim_node import SimNode
+from piezo_motor_ros.vibrometer import decode_chunks
+import pytest
+from rclpy.node import Node
+from ros_helpers import Graph, overrides
+from std_msgs.msg import Float64MultiArray
+import yaml
+
+#: A 1 s run in simulated time, forward at 480 Vpp / 100 Hz, with the default 100 kHz
+#: vibrometer and 500 Hz joint states. At 0.8 x real time it lasts over 1 s of wall time, so
+#: the 1 Hz diagnostics are part of it.
+SIM_RUN = {'time_mode': 'sim', 'real_time_factor': 0.8, 'drive__amplitude': 480.0,
+           'drive__frequency': 100.0, 'drive__duty': 0.0}
+DRIVE = [480.0, 100.0, 0.0, 1.0]
+BAD_DRIVE = [480.0, 100.0, 0.0, 2.0]  # direction must be +1 or -1: sim_node rejects it
+NS = 1_000_000_000
+
+
+def count_publishes(node):
+    """
+    Count every message a node publishes, by topic (installed before any recorder tap).
+
+    Returns
+    -------
+    collections.Counter
+        Filled as the node publishes.
+
+    """
+    published = collections.Counter()
+    for pub in list(node.publishers):
+        def counting(msg, _publish=pub.publish, _topic=pub.topic_name):
+            _publish(msg)
+            published[_topic] += 1
+        pub.publish = counting
+    return published
+
+
+def record_sim_run(context, bag, duration=1.0, storage='mcap', send_drives=True, **params):
+    """
+    Run sim_node in simulated time for ``duration`` s, recorded in process by BagRecorder.
+
+    Halfway through, a probe node sends a valid drive (the start-up one again) and an invalid
+    one over DDS, so the bag must hold the commands the node received as well.
+
+    Returns
+    -------
+    dict
+        ``published`` (Counter by topic), ``counts`` (sim_node's event counters), ``recorder``.
+
+    """
+    graph = Graph(context)
+    try:
+        node = SimNode(context=context, parameter_overrides=overrides(**{**SIM_RUN, **params}))
+        published = count_publishes(node)
+        recorder = BagRecorder(str(bag), storage).attach(node)
+        graph.add(node)
+        if send_drives:
+            probe = graph.add(Node('probe', context=context))
+            pub = probe.create_publisher(Float64MultiArray, 'drive', 10)
+            assert graph.spin_until(lambda: node.model.time >= duration / 2, 120.0)
+            assert graph.wait_for_subscribers(pub)
+            for data in (DRIVE, BAD_DRIVE):
+                pub.publish(Float64MultiArray(data=data))
+            assert graph.spin_until(lambda: sum(v for k, v in node.counts.items()
+                                                if k.startswith('drive_')) >= 2, 30.0)
+        assert graph.spin_until(lambda: node.model.time >= duration - 1e-12, 120.0)
+        counts = node.counts
+    finally:
+        graph.close()
+    recorder.close()
+    return {'published': published, 'counts': counts, 'recorder': recorder}
+
+
+def read_with_rosbags(bag):
+    """Return ``{topic: [(bag timestamp, message), ...]}`` read and decoded by rosbags."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+
+    out = collections.defaultdict(list)
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
+        for conn, stamp, raw in reader.messages():
+            out[conn.topic].append((stamp, reader.deserialize(raw, conn.msgtype)))
+    return out
+
+
+def stamp_ns(msg):
+    """Header stamp of a message [ns]."""
+    return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+
+
+@pytest.fixture(scope='module')
+def one_second_bag(tmp_path_factory):
+    """Record the 1 s run of the issue with the built-in recorder (MCAP)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        bag = tmp_path_factory.mktemp('rec') / 'run'
+        result = record_sim_run(context, bag)
+    finally:
+        rclpy.try_shutdown(context=context)
+    result['bag'] = bag
+    return result
+
+
+def test_bag_has_metadata_and_mcap_storage(one_second_bag):
+    bag = one_second_bag['bag']
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'mcap'
+    assert meta['version'] == 9
+    assert meta['relative_file_paths'] == ['run.mcap'] and (bag / 'run.mcap').is_file()
+    by_topic = {t['topic_metadata']['name']: t for t in meta['topics_with_message_count']}
+    assert by_topic['/joint_states']['topic_metadata']['type'] == 'sensor_msgs/msg/JointState'
+    assert by_topic['/vibrometer']['topic_metadata']['type'] == 'std_msgs/msg/Float64MultiArray'
+    assert by_topic['/joint_states']['topic_metadata']['type_description_hash'].startswith(
+        'RIHS01_')
+    assert by_topic['/vibrometer']['topic_metadata']['offered_qos_profiles'][0][
+        'reliability'] == 'reliable'
+    assert meta['message_count'] == sum(t['message_count'] for t in by_topic.values())
+    # the node's parameters travel with the run
+    params = meta['custom_data']['piezo_motor_ros.parameters./sim_node']
+    assert '"drive.amplitude": 480.0' in params
+
+
+def test_message_counts_equal_what_was_published(one_second_bag):
+    published, counts = one_second_bag['published'], one_second_bag['counts']
+    msgs = read_with_rosbags(one_second_bag['bag'])
+    recorded = {topic: len(v) for topic, v in msgs.items()}
+    expected = {t: n for t, n in published.items() if t != '/parameter_events'}
+    expected['/drive'] = counts['drive_accepted'] + counts['drive_rejected']
+    assert recorded == expected
+    # first principles: 1 s at 500 Hz from t = 0, one /clock per 10 ms batch plus t = 0
+    assert recorded['/joint_states'] == 501
+    assert recorded['/clock'] == 101
+    assert recorded['/drive'] == 2 and counts['drive_rejected'] == 1
+    assert recorded['/diagnostics'] >= 1
+    assert one_second_bag['recorder'].counts == recorded
+    assert [list(m.data) for _, m in msgs['/drive']] == [DRIVE, BAD_DRIVE]
+
+
+def test_vibrometer_stream_has_no_gap(one_second_bag):
+    msgs = read_with_rosbags(one_second_bag['bag'])
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2) and series.duplicates == 0
+    np.testing.assert_array_equal(series.index, np.arange(100_001))
+    np.testing.assert_array_equal(np.diff(series.stamp_ns), 10_000)
+    assert series.stamp_ns[0] == 0 and series.stamp_ns[-1] == NS
+    assert np.all(np.isfinite(series.velocity)) and np.all(np.isfinite(series.displacement))
+
+
+def test_stamps_are_monotonic(one_second_bag):
+    msgs = read_with_rosbags(one_second_bag['bag'])
+    js = [stamp_ns(m) for _, m in msgs['/joint_states']]
+    np.testing.assert_array_equal(np.diff(js), 2_000_000)  # simulated time, 500 Hz
+    assert js[0] == 0 and js[-1] == NS
+    firsts = [decode_chunks([m]).stamp_ns[0] for _, m in msgs['/vibrometer']]
+    assert np.all(np.diff(firsts) > 0)
+    clock = [m.clock.sec * NS + m.clock.nanosec for _, m in msgs['/clock']]
+    assert np.all(np.diff(clock) > 0)
+    for topic, items in msgs.items():
+        log = [t for t, _ in items]
+        assert np.all(np.diff(log) >= 0), f'bag timestamps of {topic} go back'
+
+
+def test_bag_opens_with_the_independent_mcap_reader(one_second_bag):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    bag = one_second_bag['bag']
+    counts = collections.Counter()
+    chunks, joints = [], []
+    with open(bag / 'run.mcap', 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        for schema, channel, message, decoded in reader.iter_decoded_messages():
+            assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
+            counts[channel.topic] += 1
+            if channel.topic == '/vibrometer':
+                chunks.append(decoded)
+            elif channel.topic == '/joint_states':
+                joints.append(decoded)
+    expected = {t: len(v) for t, v in read_with_rosbags(bag).items()}
+    assert dict(counts) == expected
+    series = decode_chunks(chunks)
+    assert series.gaps.shape == (0, 2) and series.index.size == 100_001
+    assert list(joints[-1].name) == ['piezo_rotor', 'piezo_rotor_stator']
+    assert stamp_ns(joints[-1]) == NS
+
+
+def test_sqlite3_storage(rclpy_context, tmp_path):
+    bag = tmp_path / 'run_db'
+    result = record_sim_run(rclpy_context, bag, duration=0.2, storage='sqlite3',
+                            send_drives=False, real_time_factor=0.0)
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['storage_identifier'] == 'sqlite3' and (bag / 'run_db.db3').is_file()
+    msgs = read_with_rosbags(bag)
+    assert len(msgs['/joint_states']) == result['published']['/joint_states'] == 101
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2) and series.index.size == 20_001
+
+
+def test_record_node_subscribes_with_keep_all_and_misses_nothing(rclpy_context, tmp_path):
+    """The ``record`` executable's node over DDS, against sim_node at real time."""
+    from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+
+    import time
+
+    graph = Graph(rclpy_context)
+    recorder = BagRecorder(str(tmp_path / 'dds'))
+    try:
+        sim = SimNode(context=rclpy_context, namespace='/axis1', parameter_overrides=overrides(
+            **{**SIM_RUN, 'real_time_factor': 1.0}, vibrometer__sample_rate=20000.0,
+            vibrometer__bandwidth=5000.0))
+        published = count_publishes(sim)
+        rec = RecordNode(recorder, '/axis1', context=rclpy_context)
+        # discovery without spinning sim_node, so that nothing is published before the match
+        deadline = time.monotonic() + 10.0
+        while not {'/axis1/joint_states', '/axis1/vibrometer', '/clock'} <= set(rec.topics):
+            assert time.monotonic() < deadline, f'discovered only {rec.topics}'
+            time.sleep(0.02)
+            rec.discover()
+        for pub in (sim._js_pub, sim._vib_pub):
+            while pub.get_subscription_count() < 1:
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+        sub = rec._subs['/axis1/vibrometer']
+        assert sub.qos_profile.history == HistoryPolicy.KEEP_ALL
+        assert sub.qos_profile.reliability == ReliabilityPolicy.RELIABLE
+        graph.add(sim)
+        graph.add(rec.node)
+        assert graph.spin_until(lambda: sim.model.time >= 0.3, 30.0)
+        graph.remove(sim)
+        want = {t: published[t] for t in ('/axis1/joint_states', '/axis1/vibrometer', '/clock')}
+        assert graph.spin_until(lambda: all(recorder.counts.get(t) == n
+                                            for t, n in want.items()), 10.0), recorder.counts
+    finally:
+        graph.close()
+        recorder.close()
+    msgs = read_with_rosbags(tmp_path / 'dds')
+    series = decode_chunks(m for _, m in msgs['/axis1/vibrometer'])
+    assert series.gaps.shape == (0, 2) and series.index[0] == 0
+    # topics of other namespaces and the graph's chatter are not recorded
+    assert '/rosout' not in msgs and '/parameter_events' not in msgs
+
+
+def _run_module(args, tmp_path, hide_rosbags=False):
+    env = dict(os.environ)
+    root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
+    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    prelude = "import sys; sys.modules['rosbags'] = None; " if hide_rosbags else ''
+    code = prelude + ('import sys; from piezo_motor_ros.recording import main; '
+                      'sys.exit(main(sys.argv[1:]))')
+    return subprocess.run([sys.executable, '-c', code, *args], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_record_executable_with_sim_node(tmp_path):
+    bag = tmp_path / 'cli'
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.2',
+                        '--ros-args', '-p', 'time_mode:=sim', '-p', 'real_time_factor:=0.0',
+                        '-p', 'drive.amplitude:=480.0', '-p', 'drive.frequency:=100.0'],
+                       tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert 'record: wrote' in proc.stderr
+    msgs = read_with_rosbags(bag)
+    stamps = [stamp_ns(m) for _, m in msgs['/joint_states']]
+    assert stamps[:101] == [k * 2_000_000 for k in range(101)]
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2) and series.index[0] == 0
+    assert series.index[-1] >= 20_000
+
+
+def test_record_says_what_to_install_without_rosbags(tmp_path):
+    proc = _run_module(['--output', str(tmp_path / 'x'), '--duration', '1'], tmp_path,
+                       hide_rosbags=True)
+    assert proc.returncode == 1
+    assert 'pip install rosbags' in proc.stderr
+    assert not (tmp_path / 'x').exists()
+
+
+def test_record_rejects_bad_arguments(tmp_path):
+    proc = _run_module(['--output', str(tmp_path / 'y'), '--duration', '-3'], tmp_path)
+    assert proc.returncode == 2 and '--duration' in proc.stderr
+    proc = _run_module(['--output', str(tmp_path / 'y'), '--storage', 'rosbag1'], tmp_path)
+    assert proc.returncode == 2 and 'storage' in proc.stderr
