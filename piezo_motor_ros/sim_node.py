@@ -51,7 +51,8 @@ full rate:
 
 Services: ``~/reset`` (``std_srvs/srv/Trigger``: motor at rest at angle 0, drive idle, time goes
 on; the vibrometer re-zeroes without a spike) and ``~/enable`` (``std_srvs/srv/SetBool``: output
-stage on/off; off ramps to 0 V and holds it, and drive commands are rejected until on again).
+stage on/off; off ramps to 0 V and holds it, and drive commands are rejected until on again;
+switching on does not resume the old command).
 
 Parameters
 ----------
@@ -482,6 +483,13 @@ class SimNode(Node):
         self._timer = self.create_timer(period, self._on_tick, clock=self._steady)
         self._pace_mono = None
 
+    def _lag_limit(self):
+        """Lag [s of wall time] beyond which the node is behind: two batches' worth, plus 10 ms."""
+        rate = 1.0 if not self._sim_mode else self._cfg['real_time_factor']
+        if rate == 0.0:
+            return math.inf
+        return 2.0 * self._batch / rate + 0.01
+
     def _stamp_ns(self, t):
         return self._origin_ns + int(round(t * _NS_PER_S))
 
@@ -494,8 +502,7 @@ class SimNode(Node):
         cost = time.monotonic() - start
         if self._tick_period > 0.0 and cost > self._tick_period:
             self._counts['overruns'] += 1
-        limit = max(2.0 * self._batch, 0.02)
-        if self._lag > limit:
+        if self._lag > self._lag_limit():
             self.get_logger().warn(
                 f'the simulation is {self._lag:.3f} s behind wall time (achieved real-time '
                 f'factor {self._rtf:.2f}); samples keep their true simulated stamps',
@@ -614,10 +621,14 @@ class SimNode(Node):
     # ================================================================ commands
     def _reject(self, kind, field, value, allowed):
         self._counts[kind] += 1
-        self.get_logger().warn(
-            f'rejected {kind.split("_rejected")[0].replace("_", " ")}: {field} = {value!r}, '
-            f'allowed: {allowed}; keeping the last valid command '
-            f'({describe_command(self._last_command)})')
+        if kind.startswith('load_torque'):
+            what = 'load torque'
+            keeping = f'the load torque stays {self._model.load_torque:g} N·m'
+        else:
+            what = 'drive command'
+            keeping = f'keeping the last valid command ({describe_command(self._last_command)})'
+        self.get_logger().warn(f'rejected {what}: {field} = {value!r}, allowed: {allowed}; '
+                               f'{keeping}')
 
     def _on_drive(self, msg):
         data = list(msg.data)
@@ -771,8 +782,7 @@ class SimNode(Node):
         if fresh['integrator_errors']:
             level = DiagnosticStatus.ERROR
             problems.append(f'integrator errors ({self._last_error})')
-        limit = max(2.0 * self._batch, 0.02)
-        if self._lag > limit:
+        if self._lag > self._lag_limit():
             level = max(level, DiagnosticStatus.WARN)
             problems.append(f'{self._lag:.3f} s behind wall time')
         if fresh['overruns']:

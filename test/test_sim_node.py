@@ -358,7 +358,10 @@ def test_fuzzed_commands_and_parameters(graph):
 
 
 def test_parameter_sets_are_applied_atomically(graph):
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
     node = _sim_node(graph, **SIM, **LIGHT_VIB)
+    _wait_matched(node._js_pub)
     graph.spin_until(lambda: node.model.time > 0.05)
     before = node.model.params
     result = node.set_parameters_atomically([Parameter('sigma0', value=300.0),
@@ -374,6 +377,15 @@ def test_parameter_sets_are_applied_atomically(graph):
     assert not result.successful and '342' not in result.reason and 'k_theta' in result.reason
     assert node.counts['parameters_rejected'] == 2
     assert node.counts['parameters_accepted'] == 1
+    # the joint-state rate changes on the fly (an int is fine for a double parameter)
+    assert node.set_parameters([Parameter('publish_rate', value=250)])[0].successful
+    changed = node.model.time
+    assert graph.spin_until(lambda: _latest_ns(states) > (changed + 0.1) * 1e9, 30.0)
+    stamps = np.array([_ns(m) for m in list(states.msgs)])
+    after = np.diff(stamps[stamps > changed * 1e9])
+    np.testing.assert_array_equal(after, 4_000_000)
+    assert np.all(np.diff(stamps) > 0)
+    assert node.counts['integrator_errors'] == 0
 
 
 def test_shipped_params_file_is_valid_and_fully_used(graph):
