@@ -572,6 +572,8 @@ class StepController:
         self._phase = None
         self._v_hold = 0.0
         self._new_move = False
+        self._stopping = False
+        self._stop_target = math.nan
         self._begin_move_counters()
 
     # ------------------------------------------------------------------ settings
@@ -699,6 +701,7 @@ class StepController:
             return None
         self._target = value
         self._state = MOVING
+        self._stopping = False  # a stop still settling becomes this move's first wait
         self._message = f'moving to {value:.9g} rad'
         self._begin_move_counters()
         self._new_move = True
@@ -717,19 +720,53 @@ class StepController:
         """
         Stop driving now (0 V) and forget the target.
 
+        The state becomes ``idle`` at once; :attr:`stopping` stays true until the rotor is at
+        rest after the stop (the running period and the ramp to 0 V), when the message tells
+        where it stopped.
+
         Returns
         -------
         DriveCommand
             The stop command to send.
 
         """
-        where = (f'stopped by request at {self._x:.9g} rad' if math.isfinite(self._x)
-                 else 'stopped by request (no position known)')
-        if math.isfinite(self._target):
-            where += f' (target {self._target:.9g} rad, error {self._target - self._x:.3g} rad)'
-        self._halt(IDLE, where)
+        c = self._config
+        running = self._pending is not None and self._pending.kind in ('burst', 'stop')
+        duration = (1.0 / c.coarse_frequency if running else 0.0) + self._v_hold / c.dc_slew_rate
+        target = self._target
+        self._halt(IDLE, f'stopping by request at {self._x:.9g} rad')
+        self._stop_target = target
         self._target = math.nan
+        if math.isfinite(self._t):
+            self._pending = _Pending('stop', self._t, duration, False, self._x)
+            self._stopping = True
+        else:
+            self._stop_done()
         return STOP
+
+    @property
+    def stopping(self):
+        """Return True from a stop request until the rotor is at rest."""
+        return self._stopping
+
+    def stop_wait_expired(self):
+        """Give up waiting for rest after a stop: report the last position, still moving."""
+        if self._stopping:
+            self._stopping = False
+            self._pending = None
+            self._message = (f'stopped by request; not at rest yet, last at {self._x:.9g} rad '
+                             f'(stamp {self._t:.6f} s)')
+
+    def _stop_done(self):
+        self._stopping = False
+        self._pending = None
+        if not math.isfinite(self._x):
+            self._message = 'stopped by request (no position known)'
+            return
+        self._message = f'stopped by request at {self._x:.9g} rad'
+        if math.isfinite(self._stop_target):
+            self._message += (f' (target {self._stop_target:.9g} rad, error '
+                              f'{self._stop_target - self._x:.3g} rad)')
 
     def fault(self, message):
         """
@@ -750,6 +787,7 @@ class StepController:
         return STOP
 
     def _halt(self, state, message):
+        self._stopping = False
         self._state = state
         self._message = message
         self._pending = None
@@ -785,6 +823,8 @@ class StepController:
         self._t_prev = self._t
         self._t, self._x = t, x
         self._remember(t, x)
+        if self._stopping and self._ready():
+            self._stop_done()
         if self._state not in (MOVING, SETTLING, SETTLED):
             return None
         if self._new_move:

@@ -44,10 +44,12 @@ from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
+from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.task import Future
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
@@ -137,6 +139,7 @@ class ControllerNode(Node):
         self._last_rx = None  # steady time of the last sample of the joint
         self._watch_since = None  # steady time the present move started waiting for feedback
         self._published_state = None
+        self._stop_waiters = []  # futures of ~/stop calls waiting for the rotor to rest
 
         self._drive_pub = self.create_publisher(Float64MultiArray, 'drive', 10)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', 10)
@@ -145,7 +148,9 @@ class ControllerNode(Node):
         self.create_subscription(JointState, 'joint_command', self._on_joint_command, 10)
         self.create_subscription(JointState, 'joint_states', self._on_joint_states,
                                  _FEEDBACK_QOS)
-        self.create_service(Trigger, '~/stop', self._on_stop)
+        # its own group: while a stop waits for rest, the default group delivers joint_states
+        self.create_service(Trigger, '~/stop', self._on_stop,
+                            callback_group=ReentrantCallbackGroup())
         self.create_timer(_WATCHDOG_PERIOD, self._watchdog, clock=self._steady)
         self.create_timer(_DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._status_timer = self.create_timer(
@@ -217,15 +222,32 @@ class ControllerNode(Node):
         if not (math.isfinite(before) and t <= before):
             self._last_fresh = self._last_rx
         self._send(cmd)
+        if self._stop_waiters and not self._controller.stopping:
+            for done in self._stop_waiters:
+                if not done.done():
+                    done.set_result(True)
+            self._stop_waiters.clear()
         self._after_step()
 
-    def _on_stop(self, request, response):
-        cmd = self._controller.stop()
-        self._send(cmd)
+    async def _on_stop(self, request, response):
+        # A coroutine: the executor goes on delivering joint_states while it waits for the
+        # rotor to come to rest, so the answer says where it actually stopped.
+        self._send(self._controller.stop())
+        self._after_step()
+        if self._controller.stopping:
+            done = Future(executor=self.executor)
+            self._stop_waiters.append(done)
+            timer = self.create_timer(
+                self._feedback_timeout, lambda: done.done() or done.set_result(False),
+                clock=self._steady)
+            at_rest = await done
+            self.destroy_timer(timer)
+            if not at_rest:
+                self._controller.stop_wait_expired()
         response.success = True
         response.message = self._controller.status().message
         self.get_logger().info(response.message)
-        self._after_step()
+        self._publish_status()
         return response
 
     def _watchdog(self):

@@ -19,6 +19,7 @@ in the window for ``settle_time``. The bound is that sum with 50 % margin on the
 
 import dataclasses
 import math
+import re
 
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.drive import DriveCommand
@@ -270,18 +271,46 @@ def test_repeated_target_does_not_restart_the_move(table):
 def test_stop_request_stops_and_reports_where(table):
     controller, model = make(table)
     controller.set_target(0.1)
-    ctl.run_closed_loop(controller, model, 0.03, SAMPLE)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE, LATENCY)
     cmd = controller.stop()
     assert cmd == ctl.STOP
     assert controller.state == ctl.IDLE
-    status = controller.status()
-    assert f'{status.position:.9g}' in status.message
+    assert controller.stopping
     model.command(cmd)
-    result = ctl.run_closed_loop(controller, model, 0.05, SAMPLE)
+    result = ctl.run_closed_loop(controller, model, 0.05, SAMPLE, LATENCY)
     assert not result.commands
+    assert not controller.stopping
     assert model.drive.mode == 'idle'
-    # within one period (1 ms) of the request the rotor is where it stays
-    assert result.position[2:].max() - result.position[2:].min() <= 1e-12
+    # within one period (1 ms) and the rest time the rotor is where it stays, and the report
+    # names that place
+    assert result.position[4:].max() - result.position[4:].min() <= 1e-12
+    where = float(re.search(r'stopped by request at (\S+) rad', controller.status().message)[1])
+    assert where == pytest.approx(model.state[2], abs=1e-9)  # printed to 9 digits
+
+
+def test_a_new_target_while_stopping_starts_from_rest(table):
+    controller, model = make(table)
+    controller.set_target(0.1)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE, LATENCY)
+    model.command(controller.stop())
+    assert controller.set_target(0.02) is None
+    ctl.run_closed_loop(controller, model, 5.0, SAMPLE, LATENCY,
+                        stop_when=lambda c: c.state in DONE)
+    assert controller.state == ctl.SETTLED
+    assert abs(model.state[2] - 0.02) <= TOL
+
+
+@pytest.mark.parametrize('latency', [0.03, 0.3])
+def test_moves_settle_when_commands_arrive_late(table, latency):
+    # far later than command_latency (4 ms): every command is timed from the motion it causes
+    controller, model = make(table)
+    for target in (0.05, 0.0501, -0.01):
+        controller.set_target(target)
+        ctl.run_closed_loop(controller, model, 10.0, SAMPLE, latency,
+                            stop_when=lambda c: c.state in DONE)
+        assert controller.state == ctl.SETTLED, controller.status().message
+        assert abs(model.state[2] - target) <= TOL
+        assert controller.status().bursts <= 4
 
 
 def test_target_outside_the_soft_limits_is_rejected_and_the_move_goes_on(table):
