@@ -243,6 +243,21 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
     return 0;
 }
 
+/*
+ * Largest bristle change allowed in one step.  The nonlinearity of the bristle (the |v| z / g
+ * term) scales with |z| / g: near z = 0 the bristle is a linear spring-damper that the
+ * implicit step follows well, so the bound widens there (up to ZLIN_WIDEN times).
+ */
+#define ZLIN_WIDEN 4.0
+/* largest growth of the step from one step to the next */
+#define GROWTH 2.0
+static inline double dz_allowed(const Model *m, double z0, double z1)
+{
+    double r = (fabs(z0) > fabs(z1) ? fabs(z0) : fabs(z1)) / m->gmin;
+    double w = r < 1.0 / ZLIN_WIDEN ? ZLIN_WIDEN : 1.0 / r;
+    return m->eta * m->gmin * (w > 1.0 ? w : 1.0);
+}
+
 /* Stator oscillation velocity amplitude about its quasi-static path. */
 static inline double stator_ringing(const Model *m, const double *y, double vt, double dv,
                                     double mf)
@@ -475,8 +490,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 if (crossed && relevant && 0.5 * vopp * (1.0 - fc) * h > eps_rev * m.gmin) {
                     /* land on the reversal instead of stepping over it */
                     h = fc * h;
-                } else if (dzs > m.eta * m.gmin) {
-                    double f = 0.8 * sqrt(m.eta * m.gmin / dzs);
+                } else if (dzs > dz_allowed(&m, y[4], o.z)) {
+                    double f = 0.8 * sqrt(dz_allowed(&m, y[4], o.z) / dzs);
                     h *= f < 0.1 ? 0.1 : f;
                 } else {
                     break;
@@ -508,9 +523,9 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             }
             if (!quiet) {
                 /* next step: keep the bristle change near eta*g, and land on a coming reversal */
-                double f = dzs > 0.0 ? 0.8 * sqrt(m.eta * m.gmin / dzs) : 2.0;
-                if (f > 2.0) {
-                    f = 2.0;
+                double f = dzs > 0.0 ? 0.8 * sqrt(dz_allowed(&m, o.z, o.z) / dzs) : GROWTH;
+                if (f > GROWTH) {
+                    f = GROWTH;
                 }
                 double base = hits_end && h < h_next ? h_next : h;
                 double hn = base * f;

@@ -1,0 +1,91 @@
+"""
+Benchmark of the fast integrator against the reference, measured in the same run.
+
+    python benchmarks/bench_integrator.py [--repeat 5]
+
+For each case (issue 3): simulated time, wall time and real-time factor of the fast integrator
+(best of ``--repeat`` runs), its error in the final rotor angle against the reference (scipy
+LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
+factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
+reference. Not a test: the numbers depend on the machine and its load.
+"""
+
+import argparse
+import os
+import platform
+import time
+
+import numpy as np
+from piezo_motor_ros import fast, paper, reference
+from piezo_motor_ros.drive import Drive, DriveCommand
+from piezo_motor_ros.integration import COL_THETA_S
+from piezo_motor_ros.params import MotorParams
+
+BASE = MotorParams()
+PRELOAD = BASE.replace(t_static=BASE.t_static * paper.HIGH_PRELOAD_FRICTION_FACTOR,
+                       t_coulomb=BASE.t_coulomb * paper.HIGH_PRELOAD_FRICTION_FACTOR)
+
+# (label, params, amplitude V, frequency Hz, cycles, real-time-factor target)
+CASES = [
+    ('480 V, 100 Hz', BASE, 480.0, 100.0, 10, 10.0),
+    ('480 V, 1 kHz', BASE, 480.0, 1000.0, 20, 10.0),
+    ('640 V, 4 kHz', BASE, 640.0, 4000.0, 100, None),
+    ('640 V, 10 kHz', BASE, 640.0, 10000.0, 100, 1.0),
+    ('640 V, 8 kHz, friction x36', PRELOAD, 640.0, 8000.0, 100, None),
+    ('  same, velocity-dependent sigma1', PRELOAD.replace(sigma1_velocity_dependent=True),
+     640.0, 8000.0, 100, None),
+]
+
+
+def machine():
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open('/proc/cpuinfo') as f:
+            for line in f:
+                if line.startswith('model name'):
+                    cpu = line.split(':', 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return f'{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}'
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--repeat', type=int, default=5, help='fast runs per case (best kept)')
+    args = parser.parse_args()
+    print(f'machine: {machine()}')
+    print(f'fast integrator: max_step {fast.DEFAULT_MAX_STEP:g} s, eta {fast.DEFAULT_ETA:g}, '
+          f'stick_step {fast.DEFAULT_STICK_STEP:g} s; reference: LSODA rtol 1e-10\n')
+    header = (f'{"case":34s} {"sim s":>8s} {"fast wall s":>11s} {"RTF":>7s} {"target":>7s} '
+              f'{"error %":>9s} {"ref RTF":>8s} {"ratio":>7s}')
+    print(header)
+    print('-' * len(header))
+    worst = 0.0
+    for label, params, amplitude, frequency, cycles, target in CASES:
+        drive = Drive()
+        drive.set_command(DriveCommand(amplitude, frequency, 0.0, 1, cycles))
+        segments = drive.segments_until(cycles / frequency)
+        t_end = segments[-1, 1]
+        start = time.perf_counter()
+        ref = reference.integrate(params, np.zeros(5), segments, [t_end])
+        ref_wall = time.perf_counter() - start
+        walls = []
+        for _ in range(args.repeat):
+            start = time.perf_counter()
+            res = fast.integrate(params, np.zeros(5), segments, [t_end])
+            walls.append(time.perf_counter() - start)
+        wall = min(walls)
+        a_ref = ref.samples[0, COL_THETA_S]
+        error = 100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref)
+        if not label.startswith(' '):
+            worst = max(worst, abs(error))
+        rtf = t_end / wall
+        print(f'{label:34s} {t_end:8.4f} {wall:11.5f} {rtf:7.2f} '
+              f'{(">=%g" % target) if target else "":>7s} {error:+9.4f} {t_end / ref_wall:8.4f} '
+              f'{ref_wall / wall:7.0f}')
+    print(f'\nworst error of the issue\'s cases: {worst:.3f} % (target <= 0.5 %)')
+
+
+if __name__ == '__main__':
+    main()
