@@ -84,7 +84,7 @@ def main():
         print(f'{label:34s} {t_end:8.4f} {wall:11.5f} {rtf:7.2f} '
               f'{(">=%g" % target) if target else "":>7s} {error:+9.4f} {t_end / ref_wall:8.4f} '
               f'{ref_wall / wall:7.0f}')
-    print(f'\nworst error of the issue\'s cases: {worst:.3f} % (target <= 0.5 %)')
+    print(f"\nworst error of the issue's cases: {worst:.3f} % (target <= 0.5 %)")
 
 
 if __name__ == '__main__':
