@@ -264,9 +264,9 @@ def read_bag(path, namespace=None, joint=None):
         base_of = {c.id: base for base, cs in by_topic.items() for c in cs}
         for conn, log_time, raw in reader.messages(connections=wanted):
             messages[base_of[conn.id]].append((log_time, reader.deserialize(raw, conn.msgtype)))
-        storage, custom = _bag_info(reader, path)
     finally:
         reader.close()
+    storage, custom = _bag_info(path)
 
     js = messages['joint_states']
     joint = _choose_joint(js, joint)
@@ -316,20 +316,18 @@ def _choose_joint(messages, joint):
     return DEFAULT_JOINT
 
 
-def _bag_info(reader, path):
-    """Storage id and custom_data of an open bag."""
+def _bag_info(path):
+    """Storage id and custom_data of a bag, from its metadata.yaml."""
     import yaml
 
-    custom = {}
-    for r in getattr(reader, 'readers', []):
-        meta = getattr(r, 'metadata', None)
-        custom.update(getattr(meta, 'custom', None) or {})
     storage = {'.mcap': 'mcap', '.db3': 'sqlite3'}.get(os.path.splitext(str(path))[1], '')
+    custom = {}
     meta_path = os.path.join(str(path), 'metadata.yaml')
     if os.path.isfile(meta_path):
         with open(meta_path, encoding='utf-8') as fh:
             info = (yaml.safe_load(fh) or {}).get('rosbag2_bagfile_information', {})
         storage = info.get('storage_identifier', storage)
+        custom = info.get('custom_data') or {}
     return storage, custom
 
 
@@ -802,22 +800,29 @@ def plot_run(data, summary, series, output):
     written = []
     t0 = data.t0_ns
     t = (data.joint_t - t0) * 1e-9
-    fig, axes = new_figure(1, 1, (7.0, 4.0))
-    ax = axes[0]
-    if data.vibrometer is not None and data.vibrometer.index.size:
-        vib = data.vibrometer
-        tv = (vib.stamp_ns - t0) * 1e-9
-        ax.plot(*decimate(tv, np.degrees(vib.displacement / vib.radius)), lw=0.6,
-                color='0.6', label='vibrometer displacement / radius')
-    ax.plot(t, np.degrees(data.joint_position), lw=1.2, label='rotor (joint states)')
-    if data.stator_position is not None:
-        ax.plot(t, np.degrees(data.stator_position), lw=0.8, label='stator')
+    fig, axes = new_figure(2, 1, (7.0, 6.5))
+    vib = data.vibrometer
+    has_vib = vib is not None and vib.index.size > 0
+    tv = (vib.stamp_ns - t0) * 1e-9 if has_vib else None
+    z0, z1 = _zoom_window(summary, t)
+    for k, ax in enumerate(axes):
+        in_zoom = (t >= z0) & (t <= z1) if k else slice(None)
+        if has_vib:
+            sel = (tv >= z0) & (tv <= z1) if k else slice(None)
+            ax.plot(*decimate(tv[sel], np.degrees(vib.displacement[sel] / vib.radius)),
+                    lw=0.6, color='0.55', label='vibrometer displacement / radius')
+        ax.plot(t[in_zoom], np.degrees(data.joint_position[in_zoom]), '.-' if k else '-',
+                ms=3, lw=1.0, label='rotor (joint states)')
+        if k and data.stator_position is not None:
+            ax.plot(t[in_zoom], np.degrees(data.stator_position[in_zoom]), lw=0.8,
+                    label='stator (joint states)')
+        ax.set_xlabel('Time (s)')
+        ax.set_ylabel('Rotational angle (°)')
+        ax.legend(fontsize=8)
     for seg in summary['segments'][1:]:
-        ax.axvline(seg['t_start_s'], color='k', lw=0.6, ls=':')
-    ax.set_xlabel('Time (s)')
-    ax.set_ylabel('Rotational angle (°)')
-    ax.set_title('Rotor angle')
-    ax.legend(fontsize=8)
+        axes[0].axvline(seg['t_start_s'], color='k', lw=0.6, ls=':')
+    axes[0].set_title('(a) Rotor angle, whole run (dotted: command changes)')
+    axes[1].set_title(f'(b) Zoom: {z0:.3f}-{z1:.3f} s')
     written.append(save_figure(fig, os.path.join(output, 'rotor_angle.png')))
 
     fig, axes = new_figure(2, 1, (7.0, 6.0))
@@ -858,6 +863,16 @@ def plot_run(data, summary, series, output):
         ax.text(0.5, 0.5, 'no sawtooth drive in the run', ha='center', transform=ax.transAxes)
     written.append(save_figure(fig, os.path.join(output, 'step_sizes.png')))
     return written
+
+
+def _zoom_window(summary, t):
+    """Return a window of five drive cycles after the first driven segment's start-up."""
+    for s in summary['segments']:
+        if s.get('cycles_measured'):
+            f = s['drive']['frequency']
+            start = s['t_start_s'] + SKIP_CYCLES / f
+            return start, min(start + 5.0 / f, float(t[-1]))
+    return float(t[0]), float(min(t[-1], t[0] + 0.05))
 
 
 def _zoom_span(summary):

@@ -683,6 +683,9 @@ def _spin_record(recorder, args, ros_args, output):
     except ExternalShutdownException:
         pass
     finally:
+        # stop the simulation first, so that the drain below does not advance it
+        if sim is not None and sim in executor.get_nodes():
+            executor.remove_node(sim)
         # drain what has already arrived, then finish the bag
         for _ in range(100):
             executor.spin_once(timeout_sec=0.0)

@@ -281,10 +281,11 @@ def test_record_executable_with_sim_node(tmp_path):
     assert 'record: wrote' in proc.stderr
     msgs = read_with_rosbags(bag)
     stamps = [stamp_ns(m) for _, m in msgs['/joint_states']]
-    assert stamps[:101] == [k * 2_000_000 for k in range(101)]
+    # exactly the 0.2 s asked for: nothing lost, nothing simulated after the stop
+    assert stamps == [k * 2_000_000 for k in range(101)]
     series = decode_chunks(m for _, m in msgs['/vibrometer'])
-    assert series.gaps.shape == (0, 2) and series.index[0] == 0
-    assert series.index[-1] >= 20_000
+    assert series.gaps.shape == (0, 2)
+    np.testing.assert_array_equal(series.index, np.arange(20_001))
 
 
 def test_record_says_what_to_install_without_rosbags(tmp_path):

@@ -1,0 +1,228 @@
+"""
+Tests of ``analyze``: plots and stepping summary of recorded sim_node runs.
+
+The bags come from real sim_node runs (real rclpy, Fast DDS on loopback): the built-in
+recorder's in-process taps, and the ``record`` node's DDS subscriptions (what ``ros2 bag
+record`` of the same topics gives: no parameters stored in the bag).
+"""
+
+import contextlib
+import io
+import json
+import math
+import struct
+import time
+
+from matplotlib import image
+from piezo_motor_ros import analyze
+from piezo_motor_ros.drive import DriveCommand
+from piezo_motor_ros.experiments import measure_step
+from piezo_motor_ros.recording import BagRecorder, RecordNode
+from piezo_motor_ros.sim_node import SimNode
+import pytest
+from rclpy.node import Node
+from ros_helpers import Graph, overrides
+from std_msgs.msg import Float64MultiArray
+from test_recording import record_sim_run, SIM_RUN
+
+PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
+PLOTS = ('rotor_angle.png', 'vibrometer_velocity.png', 'step_sizes.png')
+#: Load for the loaded run [N·m]: about half the stall torque at 480 Vpp / 100 Hz.
+LOAD = 8e-6
+
+
+def run_analyze(bag, out):
+    """Run ``analyze BAG --output OUT``; return (exit status, stdout, summary dict)."""
+    stdout = io.StringIO()
+    with contextlib.redirect_stdout(stdout):
+        status = analyze.main([str(bag), '--output', str(out)])
+    summary = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
+    return status, stdout.getvalue(), summary
+
+
+def check_png(path):
+    """Assert that a file is a decodable PNG of sane size; return (width, height)."""
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE and data[12:16] == b'IHDR', f'{path.name}: not a PNG'
+    width, height = struct.unpack('>II', data[16:24])
+    assert 300 <= width <= 2000 and 200 <= height <= 2000, (path.name, width, height)
+    assert 5_000 < len(data) < 2_000_000, (path.name, len(data))
+    pixels = image.imread(str(path))
+    assert pixels.shape[:2] == (height, width)
+    # a plot, not a blank canvas
+    assert pixels.reshape(-1, pixels.shape[-1]).std(axis=0).max() > 0.05
+    return width, height
+
+
+@pytest.fixture(scope='module')
+def built_in_bag(tmp_path_factory):
+    """Record the 1 s run of the recording tests (480 Vpp, 100 Hz, 100 kHz vibrometer)."""
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        bag = tmp_path_factory.mktemp('an') / 'run'
+        record_sim_run(context, bag)
+    finally:
+        rclpy.try_shutdown(context=context)
+    return bag
+
+
+@pytest.fixture(scope='module')
+def analysed(built_in_bag, tmp_path_factory):
+    """Analyse the built-in recorder's bag once."""
+    out = tmp_path_factory.mktemp('an_out')
+    status, text, summary = run_analyze(built_in_bag, out)
+    return out, status, text, summary
+
+
+def test_plots_exist_and_are_valid_pngs(analysed):
+    out, status, _, summary = analysed
+    assert status == 0
+    for name in PLOTS:
+        check_png(out / name)
+    assert sorted(p.rsplit('/', 1)[-1] for p in summary['files']) == sorted(
+        PLOTS + ('summary.txt', 'summary.json'))
+
+
+def test_mean_step_matches_the_physics_core(analysed):
+    _, _, _, summary = analysed
+    predicted = measure_step(480.0, 100.0, 0.0, 1).mean_step
+    assert summary['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
+    assert summary['predicted_step_rad'] == pytest.approx(predicted, rel=1e-9)
+    assert summary['step_spread_rad'] < 0.01 * predicted
+    assert summary['regime'] == 'stick-slip'
+    assert abs(summary['steps_lost']) < 0.5
+    # 100 cycles a second from rest: speed is about 100 steps per second
+    assert summary['average_speed_rad_s'] == pytest.approx(100.0 * predicted, rel=0.03)
+
+
+def test_summary_reports_the_stream_and_the_commands(analysed):
+    _, _, text, summary = analysed
+    assert summary['storage'] == 'mcap'
+    assert summary['vibrometer'] == {'samples': 100_001, 'sample_rate_hz': 100000.0,
+                                     'radius_m': 0.001, 'gaps': 0, 'missing_samples': 0,
+                                     'duplicates': 0}
+    assert summary['joint_states']['count'] == 501
+    assert summary['joint_states']['rate_hz'] == pytest.approx(500.0)
+    assert summary['rejected_drive_commands'] == 1
+    # the valid mid-run command (the same drive again) starts a second segment
+    segments = summary['segments']
+    assert len(segments) == 2
+    for seg in segments:
+        assert seg['drive'] == {'amplitude': 480.0, 'frequency': 100.0, 'duty': 0.0,
+                                'direction': 1, 'cycles': 0}
+        assert seg['regime'] == 'stick-slip'
+    assert segments[0]['t_start_s'] == 0.0 and segments[1]['t_end_s'] == pytest.approx(1.0)
+    assert segments[0]['t_end_s'] == pytest.approx(0.5, abs=0.03)
+    assert sum(s['cycles_measured'] for s in segments) >= 90
+    # the text table carries the same numbers
+    assert f"{math.degrees(segments[0]['mean_step_rad']):.6f}" in text
+    assert 'stick-slip' in text and '100000 Hz' in text
+
+
+def test_steps_lost_under_load(rclpy_context, tmp_path):
+    bag = tmp_path / 'loaded'
+    record_sim_run(rclpy_context, bag, duration=0.3, storage='sqlite3', send_drives=False,
+                   real_time_factor=0.0, load_torque=LOAD)
+    status, _, summary = run_analyze(bag, tmp_path / 'out')
+    assert status == 0 and summary['storage'] == 'sqlite3'
+    seg = summary['segments'][0]
+    assert seg['load_torque_nm'] == LOAD
+    unloaded = measure_step(480.0, 100.0).mean_step
+    loaded = measure_step(480.0, 100.0, load_torque=LOAD).mean_step
+    assert 0.3 * unloaded < loaded < 0.8 * unloaded
+    assert seg['mean_step_rad'] == pytest.approx(loaded, rel=0.02)
+    assert seg['predicted_step_rad'] == pytest.approx(unloaded, rel=1e-9)
+    n = seg['cycles_measured']
+    assert n >= 25
+    assert seg['steps_lost'] == pytest.approx(n * (1.0 - loaded / unloaded), rel=0.03)
+    for name in PLOTS:
+        check_png(tmp_path / 'out' / name)
+
+
+def test_bag_of_dds_subscriptions_without_stored_parameters(rclpy_context, tmp_path):
+    """A bag like ``ros2 bag record``'s: topics over DDS, the drive sent on its topic."""
+    bag = tmp_path / 'dds'
+    graph = Graph(rclpy_context)
+    recorder = BagRecorder(str(bag))
+    try:
+        sim = SimNode(context=rclpy_context, parameter_overrides=overrides(
+            time_mode='sim', real_time_factor=1.0, vibrometer__sample_rate=20000.0,
+            vibrometer__bandwidth=5000.0))
+        rec = RecordNode(recorder, '/', context=rclpy_context)
+        probe = Node('probe', context=rclpy_context)
+        drive = probe.create_publisher(Float64MultiArray, 'drive', 10)
+        deadline = time.monotonic() + 10.0
+        while not {'/joint_states', '/vibrometer', '/drive'} <= set(rec.topics) \
+                or sim._js_pub.get_subscription_count() < 1 \
+                or drive.get_subscription_count() < 2:
+            assert time.monotonic() < deadline, f'discovered only {rec.topics}'
+            time.sleep(0.02)
+            rec.discover()
+        for node in (sim, rec.node, probe):
+            graph.add(node)
+        drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0]))
+        assert graph.spin_until(lambda: sim.model.time >= 0.6, 30.0)
+        graph.remove(sim)
+        graph.spin_for(0.2)
+    finally:
+        graph.close()
+        recorder.close()
+    status, _, summary = run_analyze(bag, tmp_path / 'out')
+    assert status == 0
+    assert summary['params_source'].startswith('defaults')
+    driven = [s for s in summary['segments'] if s.get('cycles_measured')]
+    assert len(driven) == 1 and driven[0]['cycles_measured'] >= 40
+    predicted = measure_step(480.0, 100.0).mean_step
+    assert summary['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
+
+
+def test_drive_text_of_diagnostics_parses():
+    assert analyze.parse_drive_text('480 V, 100 Hz, duty 0, direction +1, continuous') == \
+        DriveCommand(480.0, 100.0, 0.0, 1, 0)
+    assert analyze.parse_drive_text('320 V, 2000 Hz, duty 0.98, direction -1, burst of 7 '
+                                    'cycles') == DriveCommand(320.0, 2000.0, 0.98, -1, 7)
+    assert analyze.parse_drive_text('DC hold at 12.5 V') == DriveCommand(12.5, 0.0)
+    assert analyze.parse_drive_text('stop (0 V)').amplitude == 0.0
+    assert analyze.parse_drive_text('none') is None
+
+
+def test_cycle_steps_at_exact_phase_points():
+    import numpy as np
+
+    t = np.arange(0, 1.0001, 0.002)
+    theta = 0.5 * t + 0.01 * np.sin(2 * np.pi * 100 * t)  # periodic wiggle, 100 Hz
+    times, steps = analyze.cycle_steps(t, theta, 0.05, 1.0, 100.0)
+    assert steps.size == 95
+    np.testing.assert_allclose(steps, 0.005, atol=1e-12)
+    assert times[0] == pytest.approx(0.05)
+
+
+def test_bad_bag_exits_2_with_a_clear_message(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        analyze.main([str(tmp_path / 'missing'), '--output', str(tmp_path / 'o')])
+    assert info.value.code == 2
+    assert 'missing' in capsys.readouterr().err
+    empty = tmp_path / 'empty'
+    with BagRecorder(str(empty)) as rec:
+        rec.write('/load_torque', b'\x00\x01\x00\x00' + bytes(8), 1, 'std_msgs/msg/Float64')
+    with pytest.raises(SystemExit) as info:
+        analyze.main([str(empty), '--output', str(tmp_path / 'o')])
+    assert info.value.code == 2
+    assert 'no joint_states topic' in capsys.readouterr().err
+
+
+def test_drive_override_is_validated(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        analyze.main([str(tmp_path), '--output', str(tmp_path / 'o'), '--drive', '480', '100',
+                      '0', '3'])
+    assert info.value.code == 2
+    assert '--drive' in capsys.readouterr().err
+
+
+def test_sim_run_settings_are_the_recording_tests(built_in_bag):
+    # the bag analysed above is the recording tests' run: same drive, 1 s
+    assert SIM_RUN['drive__amplitude'] == 480.0 and SIM_RUN['drive__frequency'] == 100.0
+    assert (built_in_bag / 'metadata.yaml').is_file()
