@@ -67,9 +67,11 @@ STATES = (IDLE, MOVING, SETTLING, SETTLED, STALLED, ERROR)
 #: The command that stops the drive: amplitude 0 ramps to 0 V and idles.
 STOP = DriveCommand(0.0, 0.0, 0.0, 1, 0)
 
-# Where the base is aimed inside the DC window, as a fraction of the window: the middle leaves
-# the largest margin on both sides for a step that lands off its prediction.
-_WINDOW_AIM = 0.5
+# Where the base is aimed inside the DC window, as a fraction of the window, by direction of the
+# step. Forward, the middle leaves the largest margin both ways for a step that lands off its
+# prediction; backward, the base must pass the target (DC only twists forward), and a quarter
+# keeps that overshoot small while a short step costs just one more cycle.
+_WINDOW_AIM = {1: 0.5, -1: 0.25}
 # Bursts longer than this many cycles aim this much short, so an estimate that is a few percent
 # off leaves a little way to go instead of an overshoot.
 _LONG_BURST = 10
@@ -413,6 +415,7 @@ class StepEstimator:
         """Forget every observation: back to the model-based guess."""
         self._sxy = {}
         self._sxx = {}
+        self._count = {1: 0, -1: 0}
         for direction in (1, -1):
             w = self._table.per_cycle(direction, self._reference) ** 2
             self._sxx[direction] = w
@@ -420,6 +423,10 @@ class StepEstimator:
         g = self._table.dc_gain
         self._dc_sxx = 100.0 ** 2
         self._dc_sxy = self._dc_sxx * g
+
+    def observed(self, direction):
+        """Return the number of bursts observed in ``direction``."""
+        return self._count[direction]
 
     def scale(self, direction):
         """Return the fitted step scale of ``direction`` (clipped to a sane range)."""
@@ -454,6 +461,7 @@ class StepEstimator:
         y = observed - self._table.start_offset(direction, amplitude)
         self._sxx[direction] = _FORGET_STEP * self._sxx[direction] + x * x
         self._sxy[direction] = _FORGET_STEP * self._sxy[direction] + x * y
+        self._count[direction] += 1
 
     @property
     def dc_gain(self):
@@ -983,8 +991,8 @@ class StepController:
         window = gain * c.max_amplitude
         if 0.0 < gap <= window:
             return self._send_dc(gap / gain)
-        distance = gap - _WINDOW_AIM * window
-        direction = 1 if distance > 0 else -1
+        direction = 1 if gap > window else -1
+        distance = gap - _WINDOW_AIM[direction] * window
         cycles, amplitude = self._choose_burst(direction, abs(distance))
         return self._send_burst(direction, amplitude, cycles, base)
 
@@ -1003,6 +1011,10 @@ class StepController:
             cycles = int(math.floor(exact * (1.0 - _APPROACH_MARGIN)))
         else:
             cycles = int(round(exact))
+        if not est.observed(direction):
+            # the very first burst this way trusts the model guess only half-way (a load
+            # would make it go too far, or not far enough)
+            cycles = int(math.ceil(cycles / 2))
         return max(1, min(cycles, self._cap)), v_c
 
     def _send_dc(self, level):
@@ -1061,11 +1073,13 @@ class LoopResult:
     Attributes
     ----------
     t, position : numpy.ndarray
-        Sample times [s] and joint angles [rad].
+        Times [s] and joint angles [rad] of the samples the controller saw.
     states : list of str
-        Controller state after each sample.
+        Controller state after each of them.
     commands : list of tuple
         ``(t, DriveCommand)`` in the order sent.
+    fine_t, fine_position : numpy.ndarray
+        The plant at ``oversample`` times the sample rate (what happens between samples).
 
     """
 
@@ -1073,10 +1087,12 @@ class LoopResult:
     position: np.ndarray
     states: list
     commands: list
+    fine_t: np.ndarray
+    fine_position: np.ndarray
 
 
 def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.0,
-                    stop_when=None):
+                    stop_when=None, oversample=1):
     """
     Close the loop between a :class:`StepController` and a :class:`MotorModel` offline.
 
@@ -1097,6 +1113,9 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
         Command transport delay [s], >= 0.
     stop_when : callable, optional
         ``stop_when(controller) -> bool``, checked after each sample.
+    oversample : int
+        Plant samples recorded per sample period (>= 1) in ``fine_*``; the controller still
+        sees one.
 
     Returns
     -------
@@ -1106,19 +1125,31 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
     """
     if not (math.isfinite(latency) and latency >= 0.0):
         raise ValueError(f'latency = {latency!r} s must be finite and >= 0')
+    if int(oversample) != oversample or oversample < 1:
+        raise ValueError(f'oversample = {oversample!r} must be an integer >= 1')
     t0 = model.time
     n = int(math.ceil(duration / sample_period))
-    ts, xs, states, commands = [], [], [], []
+    ts, xs, states, commands, fine_t, fine_x = [], [], [], [], [], []
     in_flight = collections.deque()
+
+    def advance(t_end):
+        if t_end <= model.time + _MIN_ADVANCE:
+            return
+        times = np.linspace(t_end - sample_period, t_end, int(oversample) + 1)[1:]
+        times = times[times > model.time + _MIN_ADVANCE]
+        if times.size == 0 or times[-1] != t_end:
+            times = np.append(times, t_end)
+        traj = model.advance(t_end, times)
+        fine_t.append(traj.t)
+        fine_x.append(traj.theta_rotor)
+
     for k in range(1, n + 1):
         t = t0 + k * sample_period
         while in_flight and in_flight[0][0] <= t:
             t_apply, cmd = in_flight.popleft()
-            if t_apply > model.time + _MIN_ADVANCE:
-                model.advance(t_apply)
+            advance(t_apply)
             model.command(cmd)
-        if t > model.time + _MIN_ADVANCE:
-            model.advance(t)
+        advance(t)
         x = float(model.state[2])
         cmd = controller.update(t, x)
         if cmd is not None:
@@ -1130,7 +1161,7 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
         if stop_when is not None and stop_when(controller):
             break
     for t_apply, cmd in in_flight:
-        if t_apply > model.time + _MIN_ADVANCE:
-            model.advance(t_apply)
+        advance(t_apply)
         model.command(cmd)
-    return LoopResult(np.array(ts), np.array(xs), states, commands)
+    cat = (lambda parts: np.concatenate(parts) if parts else np.empty(0))
+    return LoopResult(np.array(ts), np.array(xs), states, commands, cat(fine_t), cat(fine_x))
