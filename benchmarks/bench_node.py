@@ -8,7 +8,7 @@ serialises and sends everything) and measures, over a window after a warm-up:
 
 * CPU of the node process (user + system time from /proc, 100 % = one core);
 * the achieved real-time factor: simulated time advanced (latest joint-state stamp) over wall
-  time, and the node's own figure from /diagnostics;
+  time, and the median of the node's own 1 s figures from /diagnostics;
 * the largest lag behind wall time and the overruns the node reported;
 * what arrived: joint states per second and vibrometer samples per second, and stream gaps.
 
@@ -23,6 +23,7 @@ Targets (issue 4): real time held at both drives, at most 50 % of one core at 10
 import argparse
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import time
@@ -106,7 +107,8 @@ def run_case(label, amplitude, frequency, duration, warmup):
         'case': label, 'drive': f'{amplitude:g} V, {frequency:g} Hz',
         'cpu': 100.0 * (cpu1 - cpu0) / wall,
         'rtf': sim / wall,
-        'rtf_node': min(float(d['real_time_factor']) for d in diag) if diag else float('nan'),
+        'rtf_node': (statistics.median(float(d['real_time_factor']) for d in diag)
+                     if diag else float('nan')),
         'lag_ms': 1e3 * max(float(d['lag_s']) for d in diag) if diag else float('nan'),
         'overruns': int(diag[-1]['overruns']) if diag else -1,
         'js_rate': len(js) / wall,
@@ -130,7 +132,7 @@ def main(argv=None):
     print(f'sim_node, wall mode, 100 kHz vibrometer, 500 Hz joint states, '
           f'{args.duration:g} s windows; {platform.processor() or platform.machine()}, '
           f'{os.cpu_count()} cores, Python {platform.python_version()}')
-    print('| drive | CPU [% of one core] | real-time factor (stamps / node min) | '
+    print('| drive | CPU [% of one core] | real-time factor (stamps / node median) | '
           'max lag [ms] | overruns | joint states [1/s] | vibrometer samples [1/s] | gaps |')
     print('|---|---|---|---|---|---|---|---|')
     for r in rows:
