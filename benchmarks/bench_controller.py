@@ -52,9 +52,9 @@ def run_move(table, config, distance, load):
     status = controller.status()
     direction = 1.0 if distance > 0 else -1.0
     past = direction * (result.fine_position - target)
-    return dict(state=status.state, time=status.elapsed,
-                error=abs(target - float(model.state[2])), steps=status.steps_commanded,
-                bursts=status.bursts, overshoot=max(0.0, float(np.max(past))), cpu=cpu)
+    return {'state': status.state, 'time': status.elapsed,
+            'error': abs(target - float(model.state[2])), 'steps': status.steps_commanded,
+            'bursts': status.bursts, 'overshoot': max(0.0, float(np.max(past))), 'cpu': cpu}
 
 
 def main():

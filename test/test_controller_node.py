@@ -21,12 +21,14 @@ from the simulated time at which the target was published.
 """
 
 import math
+from pathlib import Path
 import re
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.controller_node import ControllerNode
 from piezo_motor_ros.experiments import find_stall_torque, measure_step
+from piezo_motor_ros.params import load_params
 from piezo_motor_ros.sim_node import SimNode
 import pytest
 from rcl_interfaces.srv import DescribeParameters, SetParameters
@@ -39,8 +41,8 @@ from std_srvs.srv import Trigger
 
 TOL = 2e-6
 LATENCY = 0.05
-SIM_PARAMS = dict(time_mode='sim', real_time_factor=1.0, vibrometer__sample_rate=2000.0,
-                  vibrometer__bandwidth=500.0)
+SIM_PARAMS = {'time_mode': 'sim', 'real_time_factor': 1.0, 'vibrometer__sample_rate': 2000.0,
+              'vibrometer__bandwidth': 500.0}
 CONFIG = ctl.ControllerConfig()
 DONE = (ctl.SETTLED, ctl.STALLED, ctl.ERROR)
 STOP = [0.0, 0.0, 0.0, 1.0, 0.0]
@@ -230,7 +232,7 @@ def test_stop_request_stops_driving_and_reports_where(rig):
 
 
 def test_target_outside_the_soft_limits_is_rejected(rig):
-    r = rig(controller=dict(soft_limit_lower=-0.2, soft_limit_upper=0.2))
+    r = rig(controller={'soft_limit_lower': -0.2, 'soft_limit_upper': 0.2})
     r.target.publish(Float64(data=0.5))
 
     def rejected():
@@ -301,3 +303,21 @@ def test_status_goes_to_diagnostics(rig):
                    for a in r.diagnostics.msgs for s in a.status)
 
     assert r.graph.spin_until(seen, 5.0)
+
+
+def test_starts_with_the_shared_params_file(rclpy_context):
+    # config/motor.yaml (/** wildcard) is sim_node's file: the controller takes the model,
+    # joint_name, max_frequency and dc_slew_rate from it and ignores the sim-only keys
+    path = Path(__file__).resolve().parent.parent / 'config' / 'motor.yaml'
+    node = ControllerNode(context=rclpy_context, cli_args=['--ros-args', '--params-file',
+                                                           str(path)])
+    try:
+        expected = load_params(path)
+        assert node.get_parameter('k_theta').value == expected.k_theta
+        assert node.get_parameter('joint_name').value == 'piezo_rotor'
+        c = node.controller.config
+        assert c.dc_slew_rate == 1e4 and c.max_frequency == 20000.0
+        assert node.controller.estimator.dc_gain == pytest.approx(
+            expected.delta / expected.k_theta)
+    finally:
+        node.destroy_node()
