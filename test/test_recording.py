@@ -288,6 +288,50 @@ def test_record_executable_with_sim_node(tmp_path):
     np.testing.assert_array_equal(series.index, np.arange(20_001))
 
 
+def test_record_finishes_the_bag_on_sigint(tmp_path):
+    """A wall-time run stopped with Ctrl-C leaves a complete, readable bag."""
+    import signal
+    import threading
+    import time
+
+    bag = tmp_path / 'wall'
+    env = dict(os.environ)
+    root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
+    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    proc = subprocess.Popen(
+        [sys.executable, '-u', '-m', 'piezo_motor_ros.recording', '--output', str(bag),
+         '--with-sim-node', '--ros-args', '-p', 'drive.amplitude:=480.0', '-p',
+         'drive.frequency:=100.0', '-p', 'vibrometer.sample_rate:=20000.0', '-p',
+         'vibrometer.bandwidth:=5000.0'],
+        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + 60.0
+        # the recorder says so once sim_node is up and tapped; then let it run a while
+        while not any(ln.startswith('record: writing') for ln in list(lines)):
+            assert proc.poll() is None and time.monotonic() < deadline, ''.join(lines)
+            time.sleep(0.05)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+        reader.join(timeout=10)
+        err = ''.join(lines)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert (bag / 'metadata.yaml').is_file()
+    msgs = read_with_rosbags(bag)
+    stamps = [stamp_ns(m) for _, m in msgs['/joint_states']]
+    assert len(stamps) > 10
+    np.testing.assert_array_equal(np.diff(stamps), 2_000_000)
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2) and series.index[0] == 0
+
+
 def test_record_says_what_to_install_without_rosbags(tmp_path):
     proc = _run_module(['--output', str(tmp_path / 'x'), '--duration', '1'], tmp_path,
                        hide_rosbags=True)
