@@ -85,7 +85,10 @@ def _descriptor(name, unit, description, minimum=None, maximum=None, kind=float,
         d.type = ParameterType.PARAMETER_INTEGER
         d.integer_range = [IntegerRange(from_value=int(minimum), to_value=int(maximum), step=1)]
     elif kind is float:
+        # integers are accepted too (`ros2 param set ... settle_time 1`, YAML `1000`), as
+        # sim_node does; the values are validated as numbers with their ranges below
         d.type = ParameterType.PARAMETER_DOUBLE
+        d.dynamic_typing = True
         d.floating_point_range = [FloatingPointRange(from_value=float(minimum),
                                                      to_value=float(maximum), step=0.0)]
     elif kind is bool:
@@ -131,7 +134,7 @@ class ControllerNode(Node):
         self._model = MotorParams.from_mapping({n: self.get_parameter(n).value
                                                 for n in PARAMETER_SPECS})
         self._joint = self.get_parameter('joint_name').value
-        self._feedback_timeout = self.get_parameter('feedback_timeout').value
+        self._feedback_timeout = float(self.get_parameter('feedback_timeout').value)
         self._controller = ctl.StepController(config, self._table(config))
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -347,7 +350,8 @@ class ControllerNode(Node):
             return SetParametersResult(successful=False, reason=str(err))
         for name, (_, unit, _, lo, hi) in _NODE_FLOATS.items():
             v = node[name]
-            if not (isinstance(v, float) and math.isfinite(v) and lo <= v <= hi):
+            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
+            if not (ok and math.isfinite(v) and lo <= v <= hi):
                 return SetParametersResult(
                     successful=False,
                     reason=f'parameter {name!r} = {v!r} is out of range: must be >= {lo:g} and '
@@ -371,7 +375,7 @@ class ControllerNode(Node):
                 # the guess belongs to one drive: a new coarse drive starts from a new guess
                 self._controller.set_table(self._table(new))
         if 'feedback_timeout' in names:
-            self._feedback_timeout = self.get_parameter('feedback_timeout').value
+            self._feedback_timeout = float(self.get_parameter('feedback_timeout').value)
         if 'joint_name' in names:
             self._joint = self.get_parameter('joint_name').value
         if 'status_rate' in names:

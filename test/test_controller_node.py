@@ -291,6 +291,12 @@ def test_parameters_have_ranges_and_are_validated(rig):
     good = set_params(tolerance=1e-6)
     assert good.successful, good.reason
     assert r.ctl.config.tolerance == 1e-6
+    # integers are taken for floating-point settings, other types are not
+    assert set_params(settle_time=1).successful
+    assert r.ctl.config.settle_time == 1.0
+    text = set_params(tolerance='tight')
+    assert not text.successful and 'tolerance' in text.reason
+    assert not set_params(feedback_timeout=100.0).successful
 
 
 def test_status_goes_to_diagnostics(rig):
