@@ -23,6 +23,7 @@ import math
 import os
 import re
 import sys
+import time
 
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -37,6 +38,8 @@ DPI = 90
 SKIP_CYCLES = 2
 #: Cycles simulated for the model's prediction of a segment's step.
 PREDICTION_CYCLES = 10
+#: Shortest interval between two progress reports while reading a bag [s].
+PROGRESS_PERIOD = 2.0
 #: Most points drawn per line; longer series are decimated by min/max pairs.
 MAX_PLOT_POINTS = 20000
 
@@ -207,7 +210,7 @@ def _pick_topic(connections, base, namespace):
     return names[0] if names else None
 
 
-def read_bag(path, namespace=None, joint=None):
+def read_bag(path, namespace=None, joint=None, progress=None):
     """
     Read and decode a run's topics from a bag.
 
@@ -219,6 +222,9 @@ def read_bag(path, namespace=None, joint=None):
         Namespace of the motor, when the bag holds several.
     joint : str, optional
         Rotor joint name (default: ``piezo_rotor`` if present, else the first joint).
+    progress : callable, optional
+        Called as ``progress(done, total)`` with message counts, at most every
+        :data:`PROGRESS_PERIOD` seconds.
 
     Returns
     -------
@@ -262,8 +268,13 @@ def read_bag(path, namespace=None, joint=None):
         messages = {base: [] for base in by_topic}
         wanted = [c for cs in by_topic.values() for c in cs]
         base_of = {c.id: base for base, cs in by_topic.items() for c in cs}
-        for conn, log_time, raw in reader.messages(connections=wanted):
+        total = sum(c.msgcount for c in wanted)
+        last = time.monotonic()
+        for k, (conn, log_time, raw) in enumerate(reader.messages(connections=wanted)):
             messages[base_of[conn.id]].append((log_time, reader.deserialize(raw, conn.msgtype)))
+            if progress is not None and time.monotonic() - last >= PROGRESS_PERIOD:
+                last = time.monotonic()
+                progress(k + 1, total)
     finally:
         reader.close()
     storage, custom = _bag_info(path)
@@ -900,7 +911,7 @@ def _clean(value):
 
 
 def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, override=None,
-                plots=True):
+                plots=True, progress=None):
     """
     Analyse a bag and write the plots and the summary into ``output``.
 
@@ -919,6 +930,8 @@ def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, overr
         The drive of the whole run, when the bag does not record it.
     plots : bool
         Write the PNGs.
+    progress : callable, optional
+        As for :func:`read_bag`.
 
     Returns
     -------
@@ -926,7 +939,7 @@ def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, overr
         The summary (also in ``summary.json``), with ``files`` listing what was written.
 
     """
-    data = read_bag(bag, namespace, joint)
+    data = read_bag(bag, namespace, joint, progress)
     params, source = model_params_of(data, params_file)
     _, _, node_params = _startup_settings(data.custom_data)
     summary, series = analyse(data, params, node_params.get('dc_slew_rate'), override,
@@ -943,6 +956,11 @@ def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, overr
     with open(os.path.join(output, 'summary.json'), 'w', encoding='utf-8') as fh:
         json.dump(_clean(summary), fh, indent=1, default=_json_default)
     return summary
+
+
+def _report_progress(done, total):
+    sys.stderr.write(f'analyze: read {done}/{total} messages\n')
+    sys.stderr.flush()
 
 
 def main(argv=None):
@@ -986,7 +1004,8 @@ def main(argv=None):
                          'integer >= 0]')
     try:
         summary = analyze_bag(args.bag, args.output, args.namespace, args.joint,
-                              args.params_file, override, not args.no_plots)
+                              args.params_file, override, not args.no_plots,
+                              progress=_report_progress)
     except (AnalysisError, ParameterError, OSError) as exc:
         parser.exit(2, f'analyze: error: {exc}\n')
     sys.stdout.write(text_table(summary))
