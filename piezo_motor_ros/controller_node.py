@@ -19,7 +19,10 @@ Subscribes ``target`` (std_msgs/Float64, joint angle [rad]), ``joint_command``
 Publishes ``drive`` (std_msgs/Float64MultiArray ``[amplitude_V, frequency_Hz, duty, direction,
 cycles]``, the sim node's command), ``~/status`` (diagnostic_msgs/DiagnosticStatus, on every
 change of state and at ``status_rate``) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
-1 Hz and on every change of state). Service ``~/stop`` (std_srvs/Trigger).
+1 Hz and on every change of state). Service ``~/stop`` (std_srvs/Trigger): 0 V at once (at the
+end of the running sawtooth period), answered when the rotor is at rest with where it stopped
+(or after ``feedback_timeout`` with the last position). Changing ``coarse_frequency`` or
+``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps.
 
 The status is a DiagnosticStatus because it is the standard key-value status message:
 ``level`` says OK (idle, moving, settling, settled), WARN (stalled) or ERROR (error); the keys
