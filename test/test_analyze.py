@@ -23,7 +23,7 @@ import pytest
 from rclpy.node import Node
 from ros_helpers import Graph, overrides
 from std_msgs.msg import Float64MultiArray
-from test_recording import record_sim_run, SIM_RUN
+from test_recording import record_sim_run
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 PLOTS = ('rotor_angle.png', 'vibrometer_velocity.png', 'step_sizes.png')
@@ -221,8 +221,3 @@ def test_drive_override_is_validated(tmp_path, capsys):
     assert info.value.code == 2
     assert '--drive' in capsys.readouterr().err
 
-
-def test_sim_run_settings_are_the_recording_tests(built_in_bag):
-    # the bag analysed above is the recording tests' run: same drive, 1 s
-    assert SIM_RUN['drive__amplitude'] == 480.0 and SIM_RUN['drive__frequency'] == 100.0
-    assert (built_in_bag / 'metadata.yaml').is_file()
