@@ -220,4 +220,3 @@ def test_drive_override_is_validated(tmp_path, capsys):
                       '0', '3'])
     assert info.value.code == 2
     assert '--drive' in capsys.readouterr().err
-
