@@ -16,22 +16,43 @@ Run::
 
     python benchmarks/bench_node.py [--duration 10] [--warmup 2]
 
-The ROS domain is ROS_DOMAIN_ID if set, else one derived from the pid (discovery on localhost).
+The ROS domain is ROS_DOMAIN_ID if set, else one that no test run holds (the lock files of
+test/conftest.py); discovery stays on localhost.
 Targets (issue 4): real time held at both drives, at most 50 % of one core at 100 Hz.
 """
 
 import argparse
+import fcntl
 import os
 import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 CASES = (
     ('100 Hz', 480.0, 100.0),
     ('4 kHz', 640.0, 4000.0),
 )
+
+
+def _claim_domain():
+    """Hold a ROS domain no test run holds (same lock files as test/conftest.py)."""
+    if os.environ.get('ROS_DOMAIN_ID'):
+        return None
+    for k in range(100):
+        domain = 1 + (os.getpid() + k) % 100
+        lock = open(os.path.join(tempfile.gettempdir(),
+                                 f'piezo_motor_ros-ros-domain-{domain}.lock'), 'w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        os.environ['ROS_DOMAIN_ID'] = str(domain)
+        return lock
+    raise RuntimeError('every ROS domain 1..100 is held by a test run')
 
 
 def _cpu_seconds(pid):
@@ -101,6 +122,8 @@ def run_case(label, amplitude, frequency, duration, warmup):
         proc.wait(timeout=10.0)
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+    if len(js) < 2 or proc.returncode not in (0, None):
+        raise RuntimeError(f'{label}: the node stopped publishing (exit status {proc.returncode})')
     wall = wall1 - wall0
     sim = (_stamp_ns(js[-1]) - _stamp_ns(js[0])) * 1e-9
     return {
@@ -125,7 +148,7 @@ def main(argv=None):
     parser.add_argument('--warmup', type=float, default=2.0,
                         help='warm-up before measuring [s] (default 2)')
     args = parser.parse_args(argv)
-    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    lock = _claim_domain()  # noqa: F841 -- held open for the life of the run
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rows = [run_case(label, amp, freq, args.duration, args.warmup)
             for label, amp, freq in CASES]
