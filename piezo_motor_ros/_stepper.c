@@ -23,6 +23,10 @@
 #include <string.h>
 
 #define NPARAM 13
+/* Shorter intervals [s] are not integrated: at most ~1e-3 of the fastest rate (3e8 1/s) */
+#define TINY_STEP 1e-12
+/* Newton is accepted when its last correction is below this many tolerances */
+#define NEWTON_ACCEPT 1e3
 #define NCONTROL 5
 
 typedef struct {
@@ -115,7 +119,8 @@ typedef struct {
  * friction torque M of the step.  Returns M and sets *xo, *z1o; counts iterations in *iters.
  */
 static double solve_torque(const Model *m, double h, double x0, double cc, double z0, double dm,
-                           double m_guess, double load, double *xo, double *z1o, int *iters)
+                           double m_guess, double load, double *xo, double *z1o, double *dzo,
+                           int *iters)
 {
     /* 1e-9 of the torques at stake: far below what moves any angle measurably */
     const double tol_rel = 1e-9;
@@ -145,6 +150,7 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
         mm = hi - 1e-9 * (hi - lo);
     }
     double tol = tol_rel * (m->ts + fabs(load) + fabs(mm));
+    double dz = 0.0;
     int it;
     double x = 0.0, z1 = z0, dzdx, dzdg;
     for (it = 0; it < 100; it++) {
@@ -161,21 +167,35 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
         } else {
             lo = mm;
         }
-        double dz = dzdx + dzdg * dgdv / h;
+        dz = dzdx + dzdg * dgdv / h;
         double fp = lin + cc * (0.5 * m->s0 + s1 / h) * dz;
+        if (m->s1_vel) {
+            /* d sigma1(v)/dv = -2 v / vs^2 sigma1(v): keeps Newton quadratic */
+            fp += cc * (-2.0 * v / (m->vs * m->vs)) * s1 * (z1 - z0) / (h * h);
+        }
         double mn = fp > 0.0 ? mm - f / fp : 0.5 * (lo + hi);
-        /* converged first: the last Newton correction may land a hair outside the bracket */
-        int done = fabs(mn - mm) <= tol || hi - lo <= tol;
+        /*
+         * Converged when the Newton correction is below ACCEPT * tol: convergence is
+         * quadratic, so what is left after applying it is ~(ACCEPT tol)^2, far below tol.
+         * Checked first: the last correction may land a hair outside the bracket.
+         */
+        int done = (fp > 0.0 && fabs(mn - mm) <= NEWTON_ACCEPT * tol) || hi - lo <= tol;
         if (!done && !(mn > lo && mn < hi)) {
             mn = 0.5 * (lo + hi);
         }
         if (done) {
+            /* z1 to first order in the (tiny) last correction: no new exponential */
+            double xn = x0 - cc * mn;
+            z1 += dz * (xn - x);
+            x = xn;
             mm = mn;
-            x = x0 - cc * mm;
-            z1 = bristle_z1(z0, x, g_of(m, x / h), &dzdx, &dzdg);
+            *dzo = dz;
             break;
         }
         mm = mn;
+    }
+    if (it == 100) {
+        *dzo = 0.0;
     }
     *iters += it + 1;
     *xo = x;
@@ -207,7 +227,8 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
     double cc = (1.0 - p->e11) / m->k + h2i;
     int iters = 0;
     double x, z1;
-    double mm = solve_torque(m, h, x0, cc, z0, 0.0, m_guess, load, &x, &z1, &iters);
+    double dz1;
+    double mm = solve_torque(m, h, x0, cc, z0, 0.0, m_guess, load, &x, &z1, &dz1, &iters);
     double dj1 = 0.0;
     if (m->order2) {
         double va = wp0 - ws0;
@@ -223,8 +244,17 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
                 double dm = m->s0 * (2.0 / 3.0) * dev;
                 dj1 = m->s0 * h * h * (z0 - z1) / 12.0 +
                       sigma1_eff(m, x / h) * (2.0 * h / 3.0) * dev;
-                mm = solve_torque(m, h, x0 - dj1 / m->mu, cc, z0, dm, mm, load, &x, &z1,
-                                  &iters);
+                /*
+                 * Start the second solve from the first root moved by one linearised Newton
+                 * step (slope of the first solve): it then converges at once.
+                 */
+                double s1 = sigma1_eff(m, x / h);
+                double zp = (0.5 * m->s0 + s1 / h) * dz1;
+                double lin = 1.0 + m->b * cc / h;
+                double f2 = m->b * dj1 / (m->mu * h) - dm + zp * dj1 / m->mu;
+                double guess = mm - f2 / (lin + cc * zp);
+                mm = solve_torque(m, h, x0 - dj1 / m->mu, cc, z0, dm, guess, load, &x, &z1,
+                                  &dz1, &iters);
             }
         }
     }
@@ -266,6 +296,23 @@ static inline double stator_ringing(const Model *m, const double *y, double vt, 
     double eq = (m->delta * vt - m->c * q - mf) / m->k;
     double u = y[0] - eq, du = y[1] - q;
     return sqrt(du * du + m->w0sq * u * u);
+}
+
+/* Record every pending sample at or before t (to rounding) with the present state. */
+static inline void record_samples(double *out, const double *st, Py_ssize_t ns, Py_ssize_t *j,
+                                  double t, double v, const double *y, double mf)
+{
+    while (*j < ns && st[*j] <= t + 1e-15 * fabs(t)) {
+        double *r = out + 7 * *j;
+        r[0] = v;
+        r[1] = y[0];
+        r[2] = y[1];
+        r[3] = y[2];
+        r[4] = y[3];
+        r[5] = y[4];
+        r[6] = mf;
+        (*j)++;
+    }
 }
 
 static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, Py_ssize_t n)
@@ -421,6 +468,15 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 h = tend - t;
                 hits_end = 1;
             }
+            if (h < TINY_STEP) {
+                /* a sliver between two grid points: drift the angles, nothing else moves */
+                y[0] += y[1] * h;
+                y[2] += y[3] * h;
+                t = tend;
+                record_samples(out, st, ns, &j, t, dur > 0.0 && t < t1 ? v0 + dv * (t - t0) : v1,
+                               y, mf);
+                continue;
+            }
             StepOut o;
             double dzs = 0.0, ab = 0.0, vb = 0.0;
             int crossed = 0;
@@ -538,32 +594,10 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
             }
             t = hits_end ? tend : t + h;
-            while (j < ns && st[j] <= t + 1e-15 * fabs(t)) {
-                double *r = out + 7 * j;
-                r[0] = t >= t1 ? v1 : v0 + dv * (t - t0);
-                r[1] = y[0];
-                r[2] = y[1];
-                r[3] = y[2];
-                r[4] = y[3];
-                r[5] = y[4];
-                r[6] = mf;
-                j++;
-            }
+            record_samples(out, st, ns, &j, t, t >= t1 ? v1 : v0 + dv * (t - t0), y, mf);
         }
-        if (dur <= 0.0) {
-            /* a jump: record samples that sit exactly on it with the voltage before the jump */
-            while (j < ns && st[j] <= t1 + 1e-15 * fabs(t1)) {
-                double *r = out + 7 * j;
-                r[0] = v0;
-                r[1] = y[0];
-                r[2] = y[1];
-                r[3] = y[2];
-                r[4] = y[3];
-                r[5] = y[4];
-                r[6] = mf;
-                j++;
-            }
-        }
+        /* samples on the segment end (a jump shows the voltage before it) */
+        record_samples(out, st, ns, &j, t1, dur > 0.0 ? v1 : v0, y, mf);
     }
     Py_END_ALLOW_THREADS
 
