@@ -151,3 +151,18 @@ def test_failed_call_leaves_model_unchanged():
         model.advance(0.002, [0.0025])
     assert model.time == time
     assert_allclose(model.state, state, rtol=0, atol=0)
+
+
+def test_advances_by_a_few_ulps():
+    # callers that step by clock differences can ask for slivers of time: no error, no jump
+    model = MotorModel()
+    model.command(DriveCommand(480.0, 1000.0))
+    model.advance(0.0012345)
+    before = model.state
+    for _ in range(5):
+        traj = model.advance(np.nextafter(model.time, 1.0))
+        assert np.all(np.isfinite(traj.theta_rotor))
+    traj = model.advance(model.time + 1e-17)
+    assert_allclose(model.state, before, rtol=1e-9, atol=1e-15)
+    # and stepping on afterwards is unaffected
+    assert np.isfinite(model.advance(model.time + 1e-3).theta_rotor[-1])
