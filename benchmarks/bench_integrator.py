@@ -34,6 +34,10 @@ CASES = [
     ('640 V, 8 kHz, friction x36', PRELOAD, 640.0, 8000.0, 100, None),
     ('  same, velocity-dependent sigma1', PRELOAD.replace(sigma1_velocity_dependent=True),
      640.0, 8000.0, 100, None),
+    ('640 V, 4 kHz, velocity-dep. sigma1', BASE.replace(sigma1_velocity_dependent=True),
+     640.0, 4000.0, 100, None),
+    ('640 V, 10 kHz, velocity-dep. sigma1', BASE.replace(sigma1_velocity_dependent=True),
+     640.0, 10000.0, 100, None),
 ]
 
 
@@ -56,7 +60,8 @@ def main():
     args = parser.parse_args()
     print(f'machine: {machine()}')
     print(f'fast integrator: max_step {fast.DEFAULT_MAX_STEP:g} s, eta {fast.DEFAULT_ETA:g}, '
-          f'stick_step {fast.DEFAULT_STICK_STEP:g} s; reference: LSODA rtol 1e-10\n')
+          f'bristle_step {fast.DEFAULT_BRISTLE_STEP:g} s, stick_step '
+          f'{fast.DEFAULT_STICK_STEP:g} s; reference: LSODA rtol 1e-10\n')
     header = (f'{"case":34s} {"sim s":>8s} {"fast wall s":>11s} {"RTF":>7s} {"target":>7s} '
               f'{"error %":>9s} {"ref RTF":>8s} {"ratio":>7s}')
     print(header)
@@ -78,13 +83,14 @@ def main():
         wall = min(walls)
         a_ref = ref.samples[0, COL_THETA_S]
         error = 100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref)
-        if not label.startswith(' '):
+        if params.sigma1_velocity_dependent is False:
             worst = max(worst, abs(error))
         rtf = t_end / wall
         print(f'{label:34s} {t_end:8.4f} {wall:11.5f} {rtf:7.2f} '
               f'{(">=%g" % target) if target else "":>7s} {error:+9.4f} {t_end / ref_wall:8.4f} '
               f'{ref_wall / wall:7.0f}')
-    print(f"\nworst error of the issue's cases: {worst:.3f} % (target <= 0.5 %)")
+    print(f"\nworst error of the issue's cases (constant sigma1): {worst:.3f} % "
+          '(target <= 0.5 %)')
 
 
 if __name__ == '__main__':

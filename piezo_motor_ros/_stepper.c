@@ -27,7 +27,7 @@
 #define TINY_STEP 1e-12
 /* Newton is accepted when its last correction is below this many tolerances */
 #define NEWTON_ACCEPT 1e3
-#define NCONTROL 5
+#define NCONTROL 6
 
 typedef struct {
     double h, e11, e12, e21, e22;
@@ -40,7 +40,7 @@ typedef struct {
     /* derived */
     double zw, wd, w0sq, gmax, gmin;
     /* stepping controls */
-    double h_max, h_min, h_stick, eta, mu;
+    double h_max, h_min, h_stick, eta, h_bristle, mu;
     int order2;
     Prop pmax, stick;
 } Model;
@@ -370,6 +370,12 @@ static int model_init(Model *m, const double *pr, const double *ctl)
     m->h_stick = h_stick;
     m->eta = eta;
     m->order2 = ctl[4] != 0.0;
+    m->h_bristle = ctl[5];
+    if (!(m->h_bristle >= h_min && m->h_bristle <= h_max)) {
+        PyErr_SetString(PyExc_ValueError,
+                        "step controls must satisfy h_min <= h_bristle <= h_max");
+        return -1;
+    }
     m->mu = m->ip * m->is / (m->ip + m->is);
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
@@ -378,8 +384,8 @@ static int model_init(Model *m, const double *pr, const double *ctl)
 
 /*
  * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
- *   params: 13 floats, controls: 5 floats (h_max, h_min, h_stick, eta, second_order; see
- *   fast.py), state: writable float64[5] (updated on success),
+ *   params: 13 floats, controls: 6 floats (h_max, h_min, h_stick, eta, second_order,
+ *   h_bristle; see fast.py), state: writable float64[5] (updated on success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
  *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
@@ -546,9 +552,12 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 if (crossed && relevant && 0.5 * vopp * (1.0 - fc) * h > eps_rev * m.gmin) {
                     /* land on the reversal instead of stepping over it */
                     h = fc * h;
-                } else if (dzs > dz_allowed(&m, y[4], o.z)) {
+                } else if (dzs > dz_allowed(&m, y[4], o.z) && h > m.h_bristle * (1.0 + 1e-9)) {
                     double f = 0.8 * sqrt(dz_allowed(&m, y[4], o.z) / dzs);
                     h *= f < 0.1 ? 0.1 : f;
+                    if (h < m.h_bristle) {
+                        h = m.h_bristle;
+                    }
                 } else {
                     break;
                 }
@@ -580,6 +589,9 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             if (!quiet) {
                 /* next step: keep the bristle change near eta*g, and land on a coming reversal */
                 double f = dzs > 0.0 ? 0.8 * sqrt(dz_allowed(&m, o.z, o.z) / dzs) : GROWTH;
+                if (f * h < m.h_bristle) {
+                    f = m.h_bristle / h;
+                }
                 if (f > GROWTH) {
                     f = GROWTH;
                 }

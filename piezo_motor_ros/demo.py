@@ -114,7 +114,7 @@ def main(args=None):
     Returns
     -------
     int
-        0 when every move settled, 1 otherwise.
+        0 when every move settled, 1 otherwise, 130 when interrupted.
 
     """
     argv = list(sys.argv if args is None else args)
@@ -127,6 +127,7 @@ def main(args=None):
     rclpy.init(args=argv)
     nodes = []
     ok = False
+    status = 1
     try:
         nodes = [SimNode(), ControllerNode(), DemoNode(opts.targets, opts.timeout)]
         print('demo: sim_node (the motor, real time) and controller_node are up; moving to '
@@ -139,13 +140,16 @@ def main(args=None):
             executor.spin_once(timeout_sec=0.1)
         ok = bool(demo.results) and all(r[1] == 'settled' for r in demo.results)
         print('demo: done: ' + ('every move settled' if ok else 'not every move settled'))
+        status = 0 if ok else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         print('\ndemo: interrupted')
+        # the shell's convention for a program stopped by SIGINT
+        status = 130
     finally:
         for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0 if ok else 1
+    return status
 
 
 if __name__ == '__main__':

@@ -71,6 +71,16 @@ def test_velocity_dependent_sigma1_matches_reference():
     assert_allclose(got, ref, rtol=RTOL)
 
 
+@pytest.mark.xfail(strict=True, reason='known: with the velocity-dependent sigma1 the fast '
+                   'integrator is 0.7-23 % off on the 100-cycle runs (README, Benchmarks)')
+@pytest.mark.parametrize('frequency', [4000.0, 10000.0])
+def test_velocity_dependent_sigma1_long_runs(frequency):
+    params = MotorParams(sigma1_velocity_dependent=True)
+    segments = sawtooth(640.0, frequency, 100)
+    ref, got, _ = final_angles(params, segments)
+    assert_allclose(got, ref, rtol=RTOL)
+
+
 def test_converges_to_reference_as_step_shrinks():
     # fixed steps (min = max) of the plain scheme: the error must fall with the step
     params = MotorParams()
