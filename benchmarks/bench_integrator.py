@@ -3,7 +3,7 @@ Benchmark of the fast integrator against the reference, measured in the same run
 
     python benchmarks/bench_integrator.py [--repeat 5]
 
-For each case (issue 3): simulated time, wall time and real-time factor of the fast integrator
+For each case (issue 3; "sigma1(v)" rows use the velocity-dependent sigma1): simulated time, wall time and real-time factor of the fast integrator
 (best of ``--repeat`` runs), its error in the final rotor angle against the reference (scipy
 LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
@@ -32,11 +32,11 @@ CASES = [
     ('640 V, 4 kHz', BASE, 640.0, 4000.0, 100, None),
     ('640 V, 10 kHz', BASE, 640.0, 10000.0, 100, 1.0),
     ('640 V, 8 kHz, friction x36', PRELOAD, 640.0, 8000.0, 100, None),
-    ('  same, velocity-dependent sigma1', PRELOAD.replace(sigma1_velocity_dependent=True),
+    ('  same, sigma1(v)', PRELOAD.replace(sigma1_velocity_dependent=True),
      640.0, 8000.0, 100, None),
-    ('640 V, 4 kHz, velocity-dep. sigma1', BASE.replace(sigma1_velocity_dependent=True),
+    ('640 V, 4 kHz, sigma1(v)', BASE.replace(sigma1_velocity_dependent=True),
      640.0, 4000.0, 100, None),
-    ('640 V, 10 kHz, velocity-dep. sigma1', BASE.replace(sigma1_velocity_dependent=True),
+    ('640 V, 10 kHz, sigma1(v)', BASE.replace(sigma1_velocity_dependent=True),
      640.0, 10000.0, 100, None),
 ]
 
