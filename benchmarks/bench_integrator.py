@@ -3,7 +3,8 @@ Benchmark of the fast integrator against the reference, measured in the same run
 
     python benchmarks/bench_integrator.py [--repeat 5]
 
-For each case (issue 3; "sigma1(v)" rows use the velocity-dependent sigma1): simulated time, wall time and real-time factor of the fast integrator
+For each case (issue 3; "sigma1(v)" rows use the velocity-dependent sigma1): simulated time,
+wall time and real-time factor of the fast integrator
 (best of ``--repeat`` runs), its error in the final rotor angle against the reference (scipy
 LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
