@@ -25,9 +25,14 @@
 #define NPARAM 13
 /* Shorter intervals [s] are not integrated: at most ~1e-3 of the fastest rate (3e8 1/s) */
 #define TINY_STEP 1e-12
-/* Newton is accepted when its last correction is below this many tolerances */
-#define NEWTON_ACCEPT 1e3
-#define NCONTROL 6
+/*
+ * Newton is accepted when its last correction is below this many tolerances (the tolerance is
+ * 1e-9 of the torques at stake, so 1e-4 of them): convergence is quadratic, so what is left
+ * after applying the correction is ~1e-8 of the torque, far below anything that moves an angle
+ * (measured: 1e3 instead changes no validation figure and costs ~0.7 more iterations per step).
+ */
+#define NEWTON_ACCEPT 1e5
+#define NCONTROL 7
 
 typedef struct {
     double h, e11, e12, e21, e22;
@@ -40,7 +45,7 @@ typedef struct {
     /* derived */
     double zw, wd, w0sq, gmax, gmin;
     /* stepping controls */
-    double h_max, h_min, h_stick, eta, h_bristle, mu;
+    double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu;
     int order2;
     Prop pmax, stick;
 } Model;
@@ -245,16 +250,20 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
                 dj1 = m->s0 * h * h * (z0 - z1) / 12.0 +
                       sigma1_eff(m, x / h) * (2.0 * h / 3.0) * dev;
                 /*
-                 * Start the second solve from the first root moved by one linearised Newton
-                 * step (slope of the first solve): it then converges at once.
+                 * The corrected torque is the first root moved by one Newton step on the
+                 * linearisation of the first solve (its slope dz1): the correction is small, so
+                 * what a full second solve would add is of its square (measured: no validation
+                 * figure changes, and a step costs ~0.6 fewer Newton iterations).
                  */
                 double s1 = sigma1_eff(m, x / h);
                 double zp = (0.5 * m->s0 + s1 / h) * dz1;
                 double lin = 1.0 + m->b * cc / h;
                 double f2 = m->b * dj1 / (m->mu * h) - dm + zp * dj1 / m->mu;
-                double guess = mm - f2 / (lin + cc * zp);
-                mm = solve_torque(m, h, x0 - dj1 / m->mu, cc, z0, dm, guess, load, &x, &z1,
-                                  &dz1, &iters);
+                double mn = mm - f2 / (lin + cc * zp);
+                double xn = x0 - dj1 / m->mu - cc * mn;
+                z1 += dz1 * (xn - x);
+                x = xn;
+                mm = mn;
             }
         }
     }
@@ -281,6 +290,10 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
 #define ZLIN_WIDEN 4.0
 /* largest growth of the step from one step to the next */
 #define GROWTH 2.0
+/* relative velocity, in Stribeck velocities, beyond which exp(-(v/vs)^2) < 1e-43: no Stribeck */
+#define DEEP_SLIP 10.0
+/* bristle within this fraction of its steady state counts as saturated */
+#define SATURATED 1e-3
 static inline double dz_allowed(const Model *m, double z0, double z1)
 {
     double r = (fabs(z0) > fabs(z1) ? fabs(z0) : fabs(z1)) / m->gmin;
@@ -371,6 +384,11 @@ static int model_init(Model *m, const double *pr, const double *ctl)
     m->eta = eta;
     m->order2 = ctl[4] != 0.0;
     m->h_bristle = ctl[5];
+    m->torque_step = ctl[6];
+    if (!(m->torque_step > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "step controls must satisfy torque_step > 0");
+        return -1;
+    }
     if (!(m->h_bristle >= h_min && m->h_bristle <= h_max)) {
         PyErr_SetString(PyExc_ValueError,
                         "step controls must satisfy h_min <= h_bristle <= h_max");
@@ -384,8 +402,8 @@ static int model_init(Model *m, const double *pr, const double *ctl)
 
 /*
  * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
- *   params: 13 floats, controls: 6 floats (h_max, h_min, h_stick, eta, second_order,
- *   h_bristle; see fast.py), state: writable float64[5] (updated on success),
+ *   params: 13 floats, controls: 7 floats (h_max, h_min, h_stick, eta, second_order,
+ *   h_bristle, torque_step; see fast.py), state: writable float64[5] (updated on success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
  *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
@@ -570,6 +588,7 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             if (err) {
                 break;
             }
+            double m_before = mf;
             y[0] = o.thp;
             y[1] = o.wp;
             y[2] = o.ths;
@@ -587,13 +606,29 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
             }
             if (!quiet) {
-                /* next step: keep the bristle change near eta*g, and land on a coming reversal */
+                /*
+                 * next step: keep the bristle change near eta*g and the change of the friction
+                 * torque from step to step within torque_step, and land on a coming reversal
+                 */
                 double f = dzs > 0.0 ? 0.8 * sqrt(dz_allowed(&m, o.z, o.z) / dzs) : GROWTH;
+                double dmf = fabs(o.m - m_before);
+                if (dmf * f > 0.8 * m.torque_step) {
+                    f = 0.8 * m.torque_step / dmf;
+                }
                 if (f * h < m.h_bristle) {
                     f = m.h_bristle / h;
                 }
                 if (f > GROWTH) {
                     f = GROWTH;
+                }
+                /*
+                 * Deep slip with a saturated bristle: the friction torque is exactly constant
+                 * (B = 0) and the step exact at any length, so go straight to h_max; the
+                 * reversal landing below still ends the step before the next reversal.
+                 */
+                if (m.b == 0.0 && fabs(vb) > DEEP_SLIP * m.vs && o.z * vb > 0.0 &&
+                    fabs(o.z) >= (1.0 - SATURATED) * g_of(&m, vb)) {
+                    f = m.h_max / h;
                 }
                 double base = hits_end && h < h_next ? h_next : h;
                 double hn = base * f;

@@ -17,11 +17,12 @@ of drive segments (thousands of steps), never once per step. The scheme:
   the relative displacement; this corrects the mean torque and its first moment, which shifts
   the rotor and stator positions (``second_order``; the sigma1 impulse sigma1 (z1 - z0) is
   exact either way);
-* step sizes adapt: the bristle may change by at most ``eta`` times T_c / sigma0 per step
-  (but that bound alone never cuts a step below ``bristle_step``), a step over which the
-  relative velocity reverses (tested on a cubic Hermite interpolant of it)
-  is shortened to land on the reversal, deep slip runs at ``max_step`` and a stuck rotor under
-  a quiet stator at ``stick_step``;
+* step sizes adapt: the bristle may change by at most ``eta`` times T_c / sigma0 per step and
+  the step-mean friction torque by at most ``torque_step`` from one step to the next (but
+  these bounds never cut a step below ``bristle_step``), a step over which the relative
+  velocity reverses (tested on a cubic Hermite interpolant of it) is shortened to land on the
+  reversal, deep slip with a saturated bristle runs at ``max_step`` and a stuck rotor under a
+  quiet stator at ``stick_step``;
 * the step grid hits every drive breakpoint and every sample time exactly.
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
@@ -50,6 +51,15 @@ DEFAULT_ETA = 0.1
 #: keeps every test case within 0.1 % of the reference and is 2-3x faster above 1 kHz than
 #: no floor; 4e-7 s is 1.3 % off at 10 kHz). Reversal landing still cuts steps shorter.
 DEFAULT_BRISTLE_STEP = 1e-7
+#: Largest change of the step-mean friction torque from one step to the next [N·m], an
+#: absolute tolerance (like an ODE solver's atol): where the bristle damper dominates the
+#: friction torque and the bristle is not saturated, the torque swings by many T_c within a
+#: stator period, and a step that holds it constant over ~1 µs is biased. The bound only bites
+#: when the friction is strong against this value (0.17 % of the full-scale drive torque
+#: delta * 640 V): at Table 2's friction it costs ~5-10 % more steps, at the paper's 3.6 N
+#: preload (friction x36) it takes the 8 kHz, 100-cycle error from 3.4 % to ~0.2 %
+#: (measured, README "Fast integrator").
+DEFAULT_TORQUE_STEP = 4e-4
 
 
 def pack_params(params):
@@ -77,7 +87,7 @@ def pack_params(params):
 def integrate(params, state, segments, sample_times, load_torque=0.0, *,
               max_step=DEFAULT_MAX_STEP, min_step=DEFAULT_MIN_STEP,
               stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, second_order=True,
-              bristle_step=DEFAULT_BRISTLE_STEP, hint=None):
+              bristle_step=DEFAULT_BRISTLE_STEP, torque_step=DEFAULT_TORQUE_STEP, hint=None):
     """
     Integrate the motor over drive segments with the compiled fast scheme.
 
@@ -102,7 +112,11 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
         Apply the Simpson correction of the bristle's time integrals (default; False gives the
         plain first-order scheme, for comparison).
     bristle_step : float
-        Shortest step the bristle bound may ask for [s], clipped into [min_step, max_step].
+        Shortest step the bristle and torque bounds may ask for [s], clipped into
+        [min_step, max_step].
+    torque_step : float
+        Largest change of the step-mean friction torque from one step to the next [N·m]
+        (> 0).
     hint : dict, optional
         ``stats`` of the previous batch of the same run; carries the friction torque and the
         step size across batch boundaries so that a run split into batches steps alike.
@@ -143,7 +157,7 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     h_prev = float(hint.get('next_step', 0.0)) if hint else 0.0
     bristle_step = min(max(bristle_step, min_step), max_step)
     controls = np.array([max_step, min_step, stick_step, eta, 1.0 if second_order else 0.0,
-                         bristle_step], dtype=np.float64)
+                         bristle_step, torque_step], dtype=np.float64)
     counters = _stepper.integrate(
         pack_params(params), controls, y, np.ascontiguousarray(segments).reshape(-1), rest,
         out, load_torque, m_prev, h_prev)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from numpy.testing import assert_allclose
-from piezo_motor_ros import fast, reference
+from piezo_motor_ros import fast, paper, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import COL_THETA_S
 from piezo_motor_ros.model import MotorModel
@@ -71,14 +71,56 @@ def test_velocity_dependent_sigma1_matches_reference():
     assert_allclose(got, ref, rtol=RTOL)
 
 
-@pytest.mark.xfail(strict=True, reason='known: with the velocity-dependent sigma1 the fast '
-                   'integrator is 0.7-23 % off on the 100-cycle runs (README, Benchmarks)')
-@pytest.mark.parametrize('frequency', [4000.0, 10000.0])
-def test_velocity_dependent_sigma1_long_runs(frequency):
+def test_velocity_dependent_sigma1_long_run_10_khz():
     params = MotorParams(sigma1_velocity_dependent=True)
-    segments = sawtooth(640.0, frequency, 100)
+    segments = sawtooth(640.0, 10000.0, 100)
     ref, got, _ = final_angles(params, segments)
     assert_allclose(got, ref, rtol=RTOL)
+
+
+@pytest.mark.xfail(strict=True, reason='known: with the velocity-dependent sigma1, 100 cycles '
+                   'at 4 kHz (net motion only 1.4e-3 rad) are 30-50 % off (README, Benchmarks)')
+def test_velocity_dependent_sigma1_long_run_4_khz():
+    params = MotorParams(sigma1_velocity_dependent=True)
+    segments = sawtooth(640.0, 4000.0, 100)
+    ref, got, _ = final_angles(params, segments)
+    assert_allclose(got, ref, rtol=RTOL)
+
+
+@pytest.fixture(scope='module')
+def high_preload():
+    # the benchmark's hardest case: friction torques x36 (the paper's 3.6 N preload), 640 V,
+    # 8 kHz, 100 cycles; the bristle damper dominates an unsaturated bristle for most of each
+    # cycle, which is what the torque_step bound is for
+    base = MotorParams()
+    factor = paper.HIGH_PRELOAD_FRICTION_FACTOR
+    params = base.replace(t_static=base.t_static * factor, t_coulomb=base.t_coulomb * factor)
+    segments = sawtooth(640.0, 8000.0, 100)
+    t_end = segments[-1, 1]
+    ref = reference.integrate(params, np.zeros(5), segments, [t_end]).samples[0, COL_THETA_S]
+    return params, segments, ref
+
+
+def test_high_preload_8_khz_long_run(high_preload):
+    params, segments, ref = high_preload
+    res = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
+    assert_allclose(res.samples[0, COL_THETA_S], ref, rtol=RTOL)
+
+
+def test_torque_step_bound_converges_at_high_preload(high_preload):
+    # the error falls as the torque bound tightens, down to the level of the 0.1 µs
+    # bristle-step floor; without the bound (a torque_step of 1 N·m never bites) it is
+    # several percent
+    params, segments, ref = high_preload
+    errors = {}
+    for torque_step in (1.0, 1.6e-3, 4e-4, 1e-4):
+        res = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]],
+                             torque_step=torque_step)
+        errors[torque_step] = abs(res.samples[0, COL_THETA_S] / ref - 1.0)
+    assert errors[1.0] > 0.02, errors
+    assert errors[1.6e-3] < errors[1.0] / 3.0, errors
+    assert errors[4e-4] < errors[1.6e-3] and errors[1e-4] < errors[1.6e-3], errors
+    assert errors[4e-4] < RTOL and errors[1e-4] < RTOL, errors
 
 
 def test_converges_to_reference_as_step_shrinks():
@@ -148,6 +190,8 @@ def test_bad_inputs_name_the_argument():
         fast.integrate(params, np.zeros(5), segments, [0.01])
     with pytest.raises(ValueError, match='h_min <= h_max'):
         fast.integrate(params, np.zeros(5), segments, [0.005], max_step=1e-9, min_step=1e-8)
+    with pytest.raises(ValueError, match='torque_step'):
+        fast.integrate(params, np.zeros(5), segments, [0.005], torque_step=0.0)
     with pytest.raises(ValueError, match='load_torque'):
         fast.integrate(params, np.zeros(5), segments, [0.005], math.inf)
 
