@@ -1,14 +1,15 @@
 """
 Benchmark of the fast integrator against the reference, measured in the same run.
 
-    python benchmarks/bench_integrator.py [--repeat 5]
+    python benchmarks/bench_integrator.py [--repeat 5] [--sweep]
 
 For each case (issue 3; "sigma1(v)" rows use the velocity-dependent sigma1): simulated time,
 wall time and real-time factor of the fast integrator
 (best of ``--repeat`` runs), its error in the final rotor angle against the reference (scipy
 LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
-reference. Not a test: the numbers depend on the machine and its load.
+reference. Not a test: the numbers depend on the machine and its load. ``--sweep`` adds the
+error of the high-preload case against the fast integrator's ``torque_step`` control.
 """
 
 import argparse
@@ -16,11 +17,15 @@ import os
 import platform
 import time
 
-import numpy as np
-from piezo_motor_ros import fast, paper, reference
-from piezo_motor_ros.drive import Drive, DriveCommand
-from piezo_motor_ros.integration import COL_THETA_S
-from piezo_motor_ros.params import MotorParams
+# One BLAS thread: scipy's reference gains nothing from more with 5 states, and idle BLAS
+# worker threads spinning on the second core would slow the fast runs measured after it.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
+import numpy as np  # noqa: E402 (after the BLAS thread setting, which numpy reads on import)
+from piezo_motor_ros import fast, paper, reference  # noqa: E402
+from piezo_motor_ros.drive import Drive, DriveCommand  # noqa: E402
+from piezo_motor_ros.integration import COL_THETA_S  # noqa: E402
+from piezo_motor_ros.params import MotorParams  # noqa: E402
 
 BASE = MotorParams()
 PRELOAD = BASE.replace(t_static=BASE.t_static * paper.HIGH_PRELOAD_FRICTION_FACTOR,
@@ -58,11 +63,14 @@ def machine():
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--repeat', type=int, default=5, help='fast runs per case (best kept)')
+    parser.add_argument('--sweep', action='store_true',
+                        help='also sweep torque_step on the high-preload case')
     args = parser.parse_args()
     print(f'machine: {machine()}')
     print(f'fast integrator: max_step {fast.DEFAULT_MAX_STEP:g} s, eta {fast.DEFAULT_ETA:g}, '
           f'bristle_step {fast.DEFAULT_BRISTLE_STEP:g} s, stick_step '
-          f'{fast.DEFAULT_STICK_STEP:g} s; reference: LSODA rtol 1e-10\n')
+          f'{fast.DEFAULT_STICK_STEP:g} s, torque_step {fast.DEFAULT_TORQUE_STEP:g} N·m; '
+          'reference: LSODA rtol 1e-10\n')
     header = (f'{"case":34s} {"sim s":>8s} {"fast wall s":>11s} {"RTF":>7s} {"target":>7s} '
               f'{"error %":>9s} {"ref RTF":>8s} {"ratio":>7s}')
     print(header)
@@ -92,6 +100,25 @@ def main():
               f'{ref_wall / wall:7.0f}')
     print(f"\nworst error of the issue's cases (constant sigma1): {worst:.3f} % "
           '(target <= 0.5 %)')
+    if args.sweep:
+        sweep()
+
+
+def sweep():
+    """Print the high-preload case's error and speed against ``torque_step``."""
+    drive = Drive()
+    drive.set_command(DriveCommand(640.0, 8000.0, 0.0, 1, 100))
+    segments = drive.segments_until(100 / 8000.0)
+    t_end = segments[-1, 1]
+    ref = reference.integrate(PRELOAD, np.zeros(5), segments, [t_end]).samples[0, COL_THETA_S]
+    print('\n640 V, 8 kHz, friction x36, 100 cycles: error against torque_step')
+    print(f'{"torque_step N·m":>16s} {"error %":>9s} {"steps":>8s} {"RTF":>6s}')
+    for torque_step in (1.0, 1.6e-3, 8e-4, 4e-4, 2e-4, 1e-4):
+        start = time.perf_counter()
+        res = fast.integrate(PRELOAD, np.zeros(5), segments, [t_end], torque_step=torque_step)
+        wall = time.perf_counter() - start
+        error = 100.0 * (res.samples[0, COL_THETA_S] - ref) / abs(ref)
+        print(f'{torque_step:16.1e} {error:+9.3f} {res.stats["steps"]:8.0f} {t_end / wall:6.2f}')
 
 
 if __name__ == '__main__':

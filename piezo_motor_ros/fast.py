@@ -27,7 +27,7 @@ of drive segments (thousands of steps), never once per step. The scheme:
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
 measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for the figures,
-including the high-preload case where the default controls are not within 0.5 %.
+including the high-preload case that the ``torque_step`` bound is for.
 """
 
 import time
