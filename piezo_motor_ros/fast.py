@@ -60,6 +60,9 @@ DEFAULT_BRISTLE_STEP = 1e-7
 #: preload (friction x36) it takes the 8 kHz, 100-cycle error from 3.4 % to ~0.2 %
 #: (measured, README "Fast integrator").
 DEFAULT_TORQUE_STEP = 4e-4
+#: Largest ``torque_step`` the model and the node accept [N·m]: four times the full-scale
+#: drive torque, so at this value the bound never bites (the scheme without it).
+MAX_TORQUE_STEP = 1.0
 
 
 def pack_params(params):

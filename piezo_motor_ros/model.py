@@ -93,11 +93,16 @@ class MotorModel:
         Largest accepted drive frequency [Hz].
     max_step : float
         Largest step of the fast integrator in slip [s].
+    torque_step : float
+        Largest change of the friction torque between fast-integrator steps [N·m]
+        (:data:`fast.DEFAULT_TORQUE_STEP`; larger is faster and less accurate at high
+        friction).
 
     """
 
     def __init__(self, params=None, integrator='fast', slew_rate=DEFAULT_SLEW_RATE,
-                 max_frequency=DEFAULT_MAX_FREQUENCY, max_step=fast.DEFAULT_MAX_STEP):
+                 max_frequency=DEFAULT_MAX_FREQUENCY, max_step=fast.DEFAULT_MAX_STEP,
+                 torque_step=fast.DEFAULT_TORQUE_STEP):
         if integrator not in INTEGRATORS:
             raise ValueError(f'integrator = {integrator!r}: must be one of {INTEGRATORS}')
         self._params = default_params() if params is None else params
@@ -105,6 +110,7 @@ class MotorModel:
             raise TypeError('params must be a MotorParams')
         self._integrator = integrator
         self.max_step = max_step
+        self.torque_step = torque_step
         self._drive = Drive(slew_rate=slew_rate, max_voltage=self._params.max_voltage,
                             max_frequency=max_frequency)
         self._state = np.zeros(5)
@@ -147,6 +153,19 @@ class MotorModel:
             raise ParameterError('max_step', value, f'>= {fast.DEFAULT_MIN_STEP:g} s and <= '
                                  f'{fast.DEFAULT_STICK_STEP:g} s')
         self._max_step = value
+
+    @property
+    def torque_step(self):
+        """Largest change of the friction torque between fast-integrator steps [N·m]."""
+        return self._torque_step
+
+    @torque_step.setter
+    def torque_step(self, value):
+        value = float(value)
+        if not (math.isfinite(value) and 0.0 < value <= fast.MAX_TORQUE_STEP):
+            raise ParameterError('torque_step', value,
+                                 f'> 0 N·m and <= {fast.MAX_TORQUE_STEP:g} N·m')
+        self._torque_step = value
 
     @property
     def drive(self):
@@ -279,7 +298,8 @@ class MotorModel:
                                      {'stuck_ramp_time': 0.0, 'ramp_time': 0.0})
         if self._integrator == 'fast':
             result = fast.integrate(self._params, self._state, segments, times, self._load,
-                                    max_step=self._max_step, hint=self._hint)
+                                    max_step=self._max_step, torque_step=self._torque_step,
+                                    hint=self._hint)
             self._hint = result.stats
             return result
         return reference.integrate(self._params, self._state, segments, times, self._load)

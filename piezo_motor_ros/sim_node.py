@@ -13,6 +13,7 @@ What a user types::
     ros2 topic pub --once load_torque std_msgs/msg/Float64 "{data: 1.0e-4}"
     ros2 param set /sim_node sigma1_velocity_dependent true
     ros2 param set /sim_node publish_rate 2000.0
+    ros2 param set /sim_node integrator.torque_step 1.0    # speed over accuracy at high friction
     ros2 service call /sim_node/enable std_srvs/srv/SetBool "{data: false}"
     ros2 service call /sim_node/reset std_srvs/srv/Trigger
     ros2 topic echo /diagnostics
@@ -64,11 +65,12 @@ read-only ones (set at start-up only) are ``joint_name``, ``time_mode``, ``max_f
 ``load_torque`` (the start-up load; change it on the ``load_torque`` topic), ``drive.*`` (the
 start-up drive; change it on the ``drive`` topic), ``vibrometer.sample_rate``, ``.radius``,
 ``.bandwidth``, ``.seed`` and ``integrator.batch_rate``. Changeable: ``publish_rate``,
-``real_time_factor``, ``dc_slew_rate``, ``vibrometer.noise_density``, ``integrator.max_step``
-and the model. Floating-point parameters also accept integer values (``ros2 param set ...
-publish_rate 1000`` works). A set of changes is checked in the pre-set hook (counted and
-logged on rejection), checked again in ``add_on_set_parameters_callback`` and applied in
-``add_post_set_parameters_callback`` between two simulation batches, so it is atomic.
+``real_time_factor``, ``dc_slew_rate``, ``vibrometer.noise_density``, ``integrator.max_step``,
+``integrator.torque_step`` and the model. Floating-point parameters also accept integer values
+(``ros2 param set ... publish_rate 1000`` works). A set of changes is checked in the pre-set
+hook (counted and logged on rejection), checked again in ``add_on_set_parameters_callback``
+and applied in ``add_post_set_parameters_callback`` between two simulation batches, so it is
+atomic.
 
 Time
 ----
@@ -262,6 +264,10 @@ NODE_PARAMETERS = {p.name: p for p in (
        read_only=True),
     _p('integrator.max_step', fast.DEFAULT_MAX_STEP, 's', 'largest step of the fast '
        'integrator', fast.DEFAULT_MIN_STEP, fast.DEFAULT_STICK_STEP),
+    _p('integrator.torque_step', fast.DEFAULT_TORQUE_STEP, 'N·m', 'largest change of the '
+       'friction torque between fast-integrator steps (raise it for speed at high friction, '
+       'at the cost of accuracy; 1 = no bound)', 0.0, fast.MAX_TORQUE_STEP,
+       min_exclusive=True),
     _p('integrator.batch_rate', 100.0, 'Hz', 'simulation batches per second (wall timer rate; '
        'in sim mode batches of 1/batch_rate s)', 1.0, 1000.0, read_only=True),
 )}
@@ -378,7 +384,8 @@ class SimNode(Node):
 
         self._model = MotorModel(params, slew_rate=cfg['dc_slew_rate'],
                                  max_frequency=cfg['max_frequency'],
-                                 max_step=cfg['integrator.max_step'])
+                                 max_step=cfg['integrator.max_step'],
+                                 torque_step=cfg['integrator.torque_step'])
         self._model.load_torque = cfg['load_torque']
         self._last_command = None
         startup = DriveCommand(cfg['drive.amplitude'], cfg['drive.frequency'],
@@ -754,6 +761,8 @@ class SimNode(Node):
                 self._vib.noise_density = value
             elif name == 'integrator.max_step':
                 self._model.max_step = value
+            elif name == 'integrator.torque_step':
+                self._model.torque_step = value
 
     def _regrid_joint_states(self, rate):
         if self._js_next == 0:

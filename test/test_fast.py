@@ -220,3 +220,27 @@ def test_advances_by_a_few_ulps():
     assert_allclose(model.state, before, rtol=1e-9, atol=1e-15)
     # and stepping on afterwards is unaffected
     assert np.isfinite(model.advance(model.time + 1e-3).theta_rotor[-1])
+
+
+def test_model_passes_torque_step_and_checks_it():
+    base = MotorParams()
+    factor = paper.HIGH_PRELOAD_FRICTION_FACTOR
+    params = base.replace(t_static=base.t_static * factor, t_coulomb=base.t_coulomb * factor)
+    segments = sawtooth(640.0, 8000.0, 10)
+    t_end = segments[-1, 1]
+    runs = {}
+    for torque_step in (fast.DEFAULT_TORQUE_STEP, fast.MAX_TORQUE_STEP):
+        model = MotorModel(params, torque_step=torque_step)
+        model.command(DriveCommand(640.0, 8000.0, 0.0, 1, 10))
+        runs[torque_step] = model.advance(t_end)
+        direct = fast.integrate(params, np.zeros(5), segments, [t_end], torque_step=torque_step)
+        assert_allclose(runs[torque_step].theta_rotor[-1], direct.samples[0, COL_THETA_S],
+                        rtol=1e-9)
+    # the bound makes the model take more, shorter steps at high friction
+    assert (runs[fast.DEFAULT_TORQUE_STEP].stats['steps']
+            > 2 * runs[fast.MAX_TORQUE_STEP].stats['steps'])
+    model = MotorModel(params)
+    for bad in (0.0, -1e-4, math.nan, 2.0 * fast.MAX_TORQUE_STEP):
+        with pytest.raises(ValueError, match='torque_step'):
+            model.torque_step = bad
+    assert model.torque_step == fast.DEFAULT_TORQUE_STEP

@@ -54,14 +54,15 @@ def test_shipped_yaml_writes_floats_as_floats_and_has_node_keys():
         'joint_name', 'publish_rate', 'time_mode', 'real_time_factor', 'max_frequency',
         'dc_slew_rate', 'load_torque', 'drive.amplitude', 'drive.frequency', 'drive.duty',
         'drive.direction', 'drive.cycles', 'vibrometer.sample_rate', 'vibrometer.radius',
-        'vibrometer.noise_density', 'vibrometer.bandwidth', 'integrator.max_step')} == {
+        'vibrometer.noise_density', 'vibrometer.bandwidth', 'integrator.max_step',
+        'integrator.torque_step')} == {
         'joint_name': 'piezo_rotor', 'publish_rate': 500.0, 'time_mode': 'wall',
         'real_time_factor': 1.0, 'max_frequency': 20000.0, 'dc_slew_rate': 10000.0,
         'load_torque': 0.0, 'drive.amplitude': 0.0, 'drive.frequency': 0.0,
         'drive.duty': 0.0, 'drive.direction': 1, 'drive.cycles': 0,
         'vibrometer.sample_rate': 100000.0, 'vibrometer.radius': 0.001,
         'vibrometer.noise_density': 0.0, 'vibrometer.bandwidth': 20000.0,
-        'integrator.max_step': 2.0e-6}
+        'integrator.max_step': 2.0e-6, 'integrator.torque_step': 4.0e-4}
     text = CONFIG.read_text()
     assert text.startswith('#') and '/**:\n  ros__parameters:\n' in text
     for line in text.splitlines():

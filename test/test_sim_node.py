@@ -250,6 +250,7 @@ def _fuzz_parameters(rng):
          Parameter('t_coulomb', value=2.2e-4 * scale)],
         [Parameter('publish_rate', value=int(rng.integers(200, 1000)))],  # int for a double
         [Parameter('vibrometer.noise_density', value=1e-6 * scale)],
+        [Parameter('integrator.torque_step', value=4e-4 * scale)],
         [Parameter('sigma1_velocity_dependent', value=bool(rng.integers(0, 2)))],
     ]
     invalid = [
@@ -265,6 +266,8 @@ def _fuzz_parameters(rng):
         [Parameter('sigma1_velocity_dependent', value=1)],
         [Parameter('no_such_parameter', value=1.0)],
         [Parameter('integrator.max_step', value=1.0)],
+        [Parameter('integrator.torque_step', value=0.0)],
+        [Parameter('integrator.torque_step', value=2.0)],
     ]
     if rng.uniform() < 0.5:
         return valid[rng.integers(len(valid))], True
@@ -346,6 +349,8 @@ def test_fuzzed_commands_and_parameters(graph):
             assert getattr(node.model.params, name) == value
         else:
             assert node.get_parameter(name).value == value
+    if 'integrator.torque_step' in valid_params:
+        assert node.model.torque_step == valid_params['integrator.torque_step']
     assert values['last_valid_drive'] == '480 V, 100 Hz, duty 0, direction +1, continuous'
     start = node.model.state[2]
     assert graph.spin_until(lambda: node.model.state[2] > start + 0.005, 30.0)
