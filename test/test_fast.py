@@ -64,27 +64,25 @@ def test_fast_matches_reference(amplitude, frequency, cycles, duty, load):
     assert_allclose(got, ref, rtol=RTOL)
 
 
-def test_velocity_dependent_sigma1_matches_reference():
+@pytest.mark.parametrize('amplitude, frequency, cycles', [
+    (480.0, 1000.0, 5),
+    (640.0, 10000.0, 100),
+    pytest.param(640.0, 4000.0, 100, marks=pytest.mark.xfail(
+        strict=True, reason='known: with the velocity-dependent sigma1, 100 cycles at 4 kHz '
+        '(net motion only 1.4e-3 rad) are 30-50 % off (README, Benchmarks)')),
+])
+def test_velocity_dependent_sigma1_matches_reference(amplitude, frequency, cycles):
     params = MotorParams(sigma1_velocity_dependent=True)
-    segments = sawtooth(480.0, 1000.0, 5)
+    segments = sawtooth(amplitude, frequency, cycles)
     ref, got, _ = final_angles(params, segments)
     assert_allclose(got, ref, rtol=RTOL)
 
 
-def test_velocity_dependent_sigma1_long_run_10_khz():
-    params = MotorParams(sigma1_velocity_dependent=True)
-    segments = sawtooth(640.0, 10000.0, 100)
-    ref, got, _ = final_angles(params, segments)
-    assert_allclose(got, ref, rtol=RTOL)
-
-
-@pytest.mark.xfail(strict=True, reason='known: with the velocity-dependent sigma1, 100 cycles '
-                   'at 4 kHz (net motion only 1.4e-3 rad) are 30-50 % off (README, Benchmarks)')
-def test_velocity_dependent_sigma1_long_run_4_khz():
-    params = MotorParams(sigma1_velocity_dependent=True)
-    segments = sawtooth(640.0, 4000.0, 100)
-    ref, got, _ = final_angles(params, segments)
-    assert_allclose(got, ref, rtol=RTOL)
+def preload_params():
+    """Table 2 with the friction torques x36 (the paper's 3.6 N preload)."""
+    base = MotorParams()
+    factor = paper.HIGH_PRELOAD_FRICTION_FACTOR
+    return base.replace(t_static=base.t_static * factor, t_coulomb=base.t_coulomb * factor)
 
 
 @pytest.fixture(scope='module')
@@ -92,9 +90,7 @@ def high_preload():
     # the benchmark's hardest case: friction torques x36 (the paper's 3.6 N preload), 640 V,
     # 8 kHz, 100 cycles; the bristle damper dominates an unsaturated bristle for most of each
     # cycle, which is what the torque_step bound is for
-    base = MotorParams()
-    factor = paper.HIGH_PRELOAD_FRICTION_FACTOR
-    params = base.replace(t_static=base.t_static * factor, t_coulomb=base.t_coulomb * factor)
+    params = preload_params()
     segments = sawtooth(640.0, 8000.0, 100)
     t_end = segments[-1, 1]
     ref = reference.integrate(params, np.zeros(5), segments, [t_end]).samples[0, COL_THETA_S]
@@ -223,9 +219,7 @@ def test_advances_by_a_few_ulps():
 
 
 def test_model_passes_torque_step_and_checks_it():
-    base = MotorParams()
-    factor = paper.HIGH_PRELOAD_FRICTION_FACTOR
-    params = base.replace(t_static=base.t_static * factor, t_coulomb=base.t_coulomb * factor)
+    params = preload_params()
     segments = sawtooth(640.0, 8000.0, 10)
     t_end = segments[-1, 1]
     runs = {}
