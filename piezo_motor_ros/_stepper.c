@@ -12,8 +12,9 @@
  *   - the LuGre bristle is advanced over space (exact for a monotone relative displacement x at
  *     constant g), and M = sigma0 (z0 + z1)/2 + sigma1 (z1 - z0)/h + B x/h is solved implicitly:
  *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket);
- *   - step sizes come from a ladder of precomputed propagators: fine steps where the bristle moves
- *     (velocity reversals), coarse steps in deep slip, long steps while stuck and the stator is quiet;
+ *   - step sizes adapt: fine steps where the bristle moves (velocity reversals) or the friction
+ *     torque changes fast (torque_step), coarse steps in deep slip, long steps while stuck and
+ *     the stator is quiet;
  *   - a step across which the relative velocity reverses is shortened to end near the reversal;
  *   - the step grid hits every segment boundary and every sample time exactly.
  */
@@ -29,7 +30,8 @@
  * Newton is accepted when its last correction is below this many tolerances (the tolerance is
  * 1e-9 of the torques at stake, so 1e-4 of them): convergence is quadratic, so what is left
  * after applying the correction is ~1e-8 of the torque, far below anything that moves an angle
- * (measured: 1e3 instead changes no validation figure and costs ~0.7 more iterations per step).
+ * (measured: 1e3 instead changes no validation figure and costs 0.4-0.5 more iterations per
+ * step).
  */
 #define NEWTON_ACCEPT 1e5
 #define NCONTROL 7
@@ -253,7 +255,7 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
                  * The corrected torque is the first root moved by one Newton step on the
                  * linearisation of the first solve (its slope dz1): the correction is small, so
                  * what a full second solve would add is of its square (measured: no validation
-                 * figure changes, and a step costs ~0.6 fewer Newton iterations).
+                 * figure changes, and a step costs 0.7-1.0 fewer Newton iterations).
                  */
                 double s1 = sigma1_eff(m, x / h);
                 double zp = (0.5 * m->s0 + s1 / h) * dz1;
