@@ -9,7 +9,8 @@ wall time and real-time factor of the fast integrator
 LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
 reference. Not a test: the numbers depend on the machine and its load. ``--sweep`` adds the
-error of the high-preload case against the fast integrator's ``torque_step`` control.
+error of the high-preload case against the fast integrator's ``torque_step`` control, and the
+fast integrator's real-time factor from 100 Hz to 1 kHz at 480 Vpp (no reference there).
 """
 
 import argparse
@@ -101,11 +102,11 @@ def main():
     print(f"\nworst error of the issue's cases (constant sigma1): {worst:.3f} % "
           '(target <= 0.5 %)')
     if args.sweep:
-        sweep()
+        sweep(args.repeat)
 
 
-def sweep():
-    """Print the high-preload case's error and speed against ``torque_step``."""
+def sweep(repeat):
+    """Print the high-preload case against ``torque_step``, and RTF against frequency."""
     drive = Drive()
     drive.set_command(DriveCommand(640.0, 8000.0, 0.0, 1, 100))
     segments = drive.segments_until(100 / 8000.0)
@@ -119,6 +120,19 @@ def sweep():
         wall = time.perf_counter() - start
         error = 100.0 * (res.samples[0, COL_THETA_S] - ref) / abs(ref)
         print(f'{torque_step:16.1e} {error:+9.3f} {res.stats["steps"]:8.0f} {t_end / wall:6.2f}')
+    print('\n480 V, duty 0, fast integrator only: real-time factor against frequency '
+          f'(best of {repeat})')
+    for frequency in (100.0, 200.0, 300.0, 500.0, 1000.0):
+        cycles = max(10, int(0.02 * frequency))
+        drive = Drive()
+        drive.set_command(DriveCommand(480.0, frequency, 0.0, 1, cycles))
+        segments = drive.segments_until(cycles / frequency)
+        walls = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            fast.integrate(BASE, np.zeros(5), segments, [segments[-1, 1]])
+            walls.append(time.perf_counter() - start)
+        print(f'{frequency:6.0f} Hz, {cycles:3d} cycles: RTF {segments[-1, 1] / min(walls):6.2f}')
 
 
 if __name__ == '__main__':
