@@ -56,29 +56,30 @@ def check_png(path):
 
 @pytest.fixture(scope='module')
 def built_in_bag(tmp_path_factory):
-    """Record the 1 s run of the recording tests (480 Vpp, 100 Hz, 100 kHz vibrometer)."""
+    """Record the ~1 s run of the recording tests (480 Vpp, 100 Hz, 100 kHz vibrometer)."""
     import rclpy
 
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
         bag = tmp_path_factory.mktemp('an') / 'run'
-        record_sim_run(context, bag)
+        result = record_sim_run(context, bag)
     finally:
         rclpy.try_shutdown(context=context)
-    return bag
+    return bag, result['end_ns']
 
 
 @pytest.fixture(scope='module')
 def analysed(built_in_bag, tmp_path_factory):
-    """Analyse the built-in recorder's bag once."""
+    """Analyse the built-in recorder's bag once; also give the run's end [s of sim time]."""
+    bag, end_ns = built_in_bag
     out = tmp_path_factory.mktemp('an_out')
-    status, text, summary = run_analyze(built_in_bag, out)
-    return out, status, text, summary
+    status, text, summary = run_analyze(bag, out)
+    return out, status, text, summary, end_ns * 1e-9
 
 
 def test_plots_exist_and_are_valid_pngs(analysed):
-    out, status, _, summary = analysed
+    out, status, _, summary, _ = analysed
     assert status == 0
     for name in PLOTS:
         check_png(out / name)
@@ -87,7 +88,7 @@ def test_plots_exist_and_are_valid_pngs(analysed):
 
 
 def test_mean_step_matches_the_physics_core(analysed):
-    _, _, _, summary = analysed
+    _, _, _, summary, end = analysed
     predicted = measure_step(480.0, 100.0, 0.0, 1).mean_step
     assert summary['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
     assert summary['predicted_step_rad'] == pytest.approx(predicted, rel=1e-9)
@@ -96,15 +97,17 @@ def test_mean_step_matches_the_physics_core(analysed):
     assert abs(summary['steps_lost']) < 0.5
     # 100 cycles a second from rest: speed is about 100 steps per second
     assert summary['average_speed_rad_s'] == pytest.approx(100.0 * predicted, rel=0.03)
+    assert summary['duration_s'] == pytest.approx(end)
 
 
 def test_summary_reports_the_stream_and_the_commands(analysed):
-    _, _, text, summary = analysed
+    _, _, text, summary, end = analysed
     assert summary['storage'] == 'mcap'
-    assert summary['vibrometer'] == {'samples': 100_001, 'sample_rate_hz': 100000.0,
-                                     'radius_m': 0.001, 'gaps': 0, 'missing_samples': 0,
-                                     'duplicates': 0}
-    assert summary['joint_states']['count'] == 501
+    # first principles for the run's length (1 s, or a few batches more: see record_sim_run)
+    assert summary['vibrometer'] == {'samples': round(end * 1e5) + 1,
+                                     'sample_rate_hz': 100000.0, 'radius_m': 0.001, 'gaps': 0,
+                                     'missing_samples': 0, 'duplicates': 0}
+    assert summary['joint_states']['count'] == round(end * 500) + 1
     assert summary['joint_states']['rate_hz'] == pytest.approx(500.0)
     assert summary['rejected_drive_commands'] == 1
     # the valid mid-run command (the same drive again) starts a second segment
@@ -114,7 +117,7 @@ def test_summary_reports_the_stream_and_the_commands(analysed):
         assert seg['drive'] == {'amplitude': 480.0, 'frequency': 100.0, 'duty': 0.0,
                                 'direction': 1, 'cycles': 0}
         assert seg['regime'] == 'stick-slip'
-    assert segments[0]['t_start_s'] == 0.0 and segments[1]['t_end_s'] == pytest.approx(1.0)
+    assert segments[0]['t_start_s'] == 0.0 and segments[1]['t_end_s'] == pytest.approx(end)
     assert segments[0]['t_end_s'] == pytest.approx(0.5, abs=0.03)
     assert sum(s['cycles_measured'] for s in segments) >= 90
     # the text table carries the same numbers

@@ -14,7 +14,7 @@ import sys
 import numpy as np
 import piezo_motor_ros
 from piezo_motor_ros.recording import BagRecorder, RecordNode
-from piezo_motor_ros.sim_node import SimNode
+from piezo_motor_ros.sim_node import MAX_BATCHES_PER_CALLBACK, SimNode
 from piezo_motor_ros.vibrometer import decode_chunks
 import pytest
 from rclpy.node import Node
@@ -30,6 +30,8 @@ SIM_RUN = {'time_mode': 'sim', 'real_time_factor': 0.8, 'drive__amplitude': 480.
 DRIVE = [480.0, 100.0, 0.0, 1.0]
 BAD_DRIVE = [480.0, 100.0, 0.0, 2.0]  # direction must be +1 or -1: sim_node rejects it
 NS = 1_000_000_000
+#: sim_node's batch in these runs [ns]: 1 / integrator.batch_rate (100 Hz)
+BATCH_NS = 10_000_000
 
 
 def count_publishes(node):
@@ -58,10 +60,16 @@ def record_sim_run(context, bag, duration=1.0, storage='mcap', send_drives=True,
     Halfway through, a probe node sends a valid drive (the start-up one again) and an invalid
     one over DDS, so the bag must hold the commands the node received as well.
 
+    The run ends with the first batch that reaches ``duration``: when the machine stalls the
+    node, one timer callback catches up with several batches, so the run may end a few batches
+    later (it is checked to end within one callback's catch-up). Counts expected from first
+    principles must use the returned ``end_ns``.
+
     Returns
     -------
     dict
-        ``published`` (Counter by topic), ``counts`` (sim_node's event counters), ``recorder``.
+        ``published`` (Counter by topic), ``counts`` (sim_node's event counters), ``recorder``,
+        ``end_ns`` (simulated time at the end of the run [ns]).
 
     """
     graph = Graph(context)
@@ -81,10 +89,13 @@ def record_sim_run(context, bag, duration=1.0, storage='mcap', send_drives=True,
                                                 if k.startswith('drive_')) >= 2, 30.0)
         assert graph.spin_until(lambda: node.model.time >= duration - 1e-12, 120.0)
         counts = node.counts
+        end_ns = round(node.model.time * NS)
     finally:
         graph.close()
     recorder.close()
-    return {'published': published, 'counts': counts, 'recorder': recorder}
+    assert end_ns % BATCH_NS == 0
+    assert 0 <= end_ns - round(duration * NS) < MAX_BATCHES_PER_CALLBACK * BATCH_NS
+    return {'published': published, 'counts': counts, 'recorder': recorder, 'end_ns': end_ns}
 
 
 def read_with_rosbags(bag):
@@ -146,9 +157,10 @@ def test_message_counts_equal_what_was_published(one_second_bag):
     expected = {t: n for t, n in published.items() if t != '/parameter_events'}
     expected['/drive'] = counts['drive_accepted'] + counts['drive_rejected']
     assert recorded == expected
-    # first principles: 1 s at 500 Hz from t = 0, one /clock per 10 ms batch plus t = 0
-    assert recorded['/joint_states'] == 501
-    assert recorded['/clock'] == 101
+    # first principles: ~1 s at 500 Hz from t = 0, one /clock per 10 ms batch plus t = 0
+    end_ns = one_second_bag['end_ns']
+    assert recorded['/joint_states'] == end_ns // 2_000_000 + 1
+    assert recorded['/clock'] == end_ns // BATCH_NS + 1
     assert recorded['/drive'] == 2 and counts['drive_rejected'] == 1
     assert recorded['/diagnostics'] >= 1
     assert one_second_bag['recorder'].counts == recorded
@@ -159,9 +171,10 @@ def test_vibrometer_stream_has_no_gap(one_second_bag):
     msgs = read_with_rosbags(one_second_bag['bag'])
     series = decode_chunks(m for _, m in msgs['/vibrometer'])
     assert series.gaps.shape == (0, 2) and series.duplicates == 0
-    np.testing.assert_array_equal(series.index, np.arange(100_001))
+    end_ns = one_second_bag['end_ns']
+    np.testing.assert_array_equal(series.index, np.arange(end_ns // 10_000 + 1))
     np.testing.assert_array_equal(np.diff(series.stamp_ns), 10_000)
-    assert series.stamp_ns[0] == 0 and series.stamp_ns[-1] == NS
+    assert series.stamp_ns[0] == 0 and series.stamp_ns[-1] == end_ns
     assert np.all(np.isfinite(series.velocity)) and np.all(np.isfinite(series.displacement))
 
 
@@ -169,7 +182,7 @@ def test_stamps_are_monotonic(one_second_bag):
     msgs = read_with_rosbags(one_second_bag['bag'])
     js = [stamp_ns(m) for _, m in msgs['/joint_states']]
     np.testing.assert_array_equal(np.diff(js), 2_000_000)  # simulated time, 500 Hz
-    assert js[0] == 0 and js[-1] == NS
+    assert js[0] == 0 and js[-1] == one_second_bag['end_ns']
     firsts = [decode_chunks([m]).stamp_ns[0] for _, m in msgs['/vibrometer']]
     assert np.all(np.diff(firsts) > 0)
     clock = [m.clock.sec * NS + m.clock.nanosec for _, m in msgs['/clock']]
@@ -199,9 +212,10 @@ def test_bag_opens_with_the_independent_mcap_reader(one_second_bag):
     expected = {t: len(v) for t, v in read_with_rosbags(bag).items()}
     assert dict(counts) == expected
     series = decode_chunks(chunks)
-    assert series.gaps.shape == (0, 2) and series.index.size == 100_001
+    end_ns = one_second_bag['end_ns']
+    assert series.gaps.shape == (0, 2) and series.index.size == end_ns // 10_000 + 1
     assert list(joints[-1].name) == ['piezo_rotor', 'piezo_rotor_stator']
-    assert stamp_ns(joints[-1]) == NS
+    assert stamp_ns(joints[-1]) == end_ns
 
 
 def test_sqlite3_storage(rclpy_context, tmp_path):
