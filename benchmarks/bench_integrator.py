@@ -9,8 +9,10 @@ wall time and real-time factor of the fast integrator
 LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
 reference. Not a test: the numbers depend on the machine and its load. ``--sweep`` adds the
-error of the high-preload case against the fast integrator's ``torque_step`` control, and the
-fast integrator's real-time factor from 100 Hz to 1 kHz at 480 Vpp (no reference there).
+error of the high-preload case against the fast integrator's ``torque_step`` control, the
+fast integrator's real-time factor from 100 Hz to 1 kHz at 480 Vpp (no reference there), and the
+"ceiling": the constant-sigma1 cases rerun with the loosest step controls, which bounds what
+tuning the controls can reach.
 """
 
 import argparse
@@ -77,6 +79,7 @@ def main():
     print(header)
     print('-' * len(header))
     worst = 0.0
+    references = {}
     for label, params, amplitude, frequency, cycles, target in CASES:
         drive = Drive()
         drive.set_command(DriveCommand(amplitude, frequency, 0.0, 1, cycles))
@@ -92,6 +95,7 @@ def main():
             walls.append(time.perf_counter() - start)
         wall = min(walls)
         a_ref = ref.samples[0, COL_THETA_S]
+        references[label] = (segments, a_ref)
         error = 100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref)
         if params.sigma1_velocity_dependent is False:
             worst = max(worst, abs(error))
@@ -103,6 +107,41 @@ def main():
           '(target <= 0.5 %)')
     if args.sweep:
         sweep(args.repeat)
+        ceiling(args.repeat, references)
+
+
+#: The loosest step controls worth trying: the bristle may move a whole T_c / sigma0 per step, no
+#: step is cut below 1 us for it, and the torque-change bound is off (1 N·m).
+LOOSEST = {'eta': 1.0, 'bristle_step': 1e-6, 'torque_step': 1.0}
+
+
+def ceiling(repeat, references):
+    """
+    Print what the scheme gives with its accuracy controls at their loosest.
+
+    The cases of the main table (constant sigma1) rerun with :data:`LOOSEST` instead of the
+    defaults, against the same references: steps per drive period, real-time factor and error.
+    What is left is the cost of what the scheme cannot skip (landing on each reversal of the
+    relative velocity, the transitions after it, and ``max_step`` elsewhere), so the real-time
+    factor here bounds what tuning the controls can reach.
+    """
+    print('\nceiling: the same cases with the loosest step controls '
+          + ', '.join(f'{k} {v:g}' for k, v in LOOSEST.items()) + f' (best of {repeat})')
+    print(f'{"case":34s} {"controls":>9s} {"steps/period":>13s} {"RTF":>7s} {"error %":>9s}')
+    for label, params, amplitude, frequency, cycles, target in CASES:
+        if params.sigma1_velocity_dependent:
+            continue
+        segments, a_ref = references[label]
+        t_end = segments[-1, 1]
+        for name, controls in (('default', {}), ('loosest', LOOSEST)):
+            walls = []
+            for _ in range(repeat):
+                start = time.perf_counter()
+                res = fast.integrate(params, np.zeros(5), segments, [t_end], **controls)
+                walls.append(time.perf_counter() - start)
+            error = 100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref)
+            print(f'{label:34s} {name:>9s} {res.stats["steps"] / cycles:13.0f} '
+                  f'{t_end / min(walls):7.2f} {error:+9.3f}')
 
 
 def sweep(repeat):

@@ -44,8 +44,9 @@ typedef struct {
     /* physical parameters */
     double k, c, ip, is, ts, tc, s0, s1, b, vs, alpha, delta;
     int s1_vel;
-    /* derived */
-    double zw, wd, w0sq, gmax, gmin;
+    /* derived; reciprocals because divisions dominate the cost of a Newton iteration */
+    double zw, wd, w0sq, gmax, gmin, gc, gdelta, inv_k, inv_ip, inv_is, inv_mu, inv_vs,
+        inv_gmin;
     /* stepping controls */
     double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu;
     int order2;
@@ -68,17 +69,22 @@ static void prop_make(Prop *p, double h, const Model *m)
 
 static inline double stribeck_g(const Model *m, double v, double *dgdv)
 {
-    double r = fabs(v / m->vs);
+    double r = fabs(v) * m->inv_vs;
     double s = m->alpha == 2.0 ? r * r : pow(r, m->alpha);
     /* exp(-40) is below double resolution relative to tc */
     if (s > 40.0) {
         *dgdv = 0.0;
-        return m->tc / m->s0;
+        return m->gc;
     }
     double e = exp(-s);
-    double dsdv = r > 0.0 ? m->alpha * s / v : 0.0;
-    *dgdv = -(m->ts - m->tc) * e * dsdv / m->s0;
-    return (m->tc + (m->ts - m->tc) * e) / m->s0;
+    double dsdv;
+    if (m->alpha == 2.0) {
+        dsdv = 2.0 * v * m->inv_vs * m->inv_vs;
+    } else {
+        dsdv = r > 0.0 ? m->alpha * s / v : 0.0;
+    }
+    *dgdv = -m->gdelta * e * dsdv;
+    return m->gc + m->gdelta * e;
 }
 
 static inline double g_of(const Model *m, double v)
@@ -92,7 +98,7 @@ static inline double sigma1_eff(const Model *m, double v)
     if (!m->s1_vel) {
         return m->s1;
     }
-    double r = v / m->vs;
+    double r = v * m->inv_vs;
     double s = r * r;
     return s > 40.0 ? 0.0 : m->s1 * exp(-s);
 }
@@ -110,9 +116,10 @@ static inline double bristle_z1(double z0, double x, double g, double *dzdx, dou
     }
     double sg = x > 0.0 ? 1.0 : -1.0;
     double ax = fabs(x);
-    double e = exp(-ax / g);
-    *dzdx = (1.0 - sg * z0 / g) * e;
-    *dzdg = sg * (1.0 - e) + (z0 - sg * g) * e * ax / (g * g);
+    double ig = 1.0 / g;
+    double e = exp(-ax * ig);
+    *dzdx = (1.0 - sg * z0 * ig) * e;
+    *dzdg = sg * (1.0 - e) + (z0 - sg * g) * e * ax * ig * ig;
     return sg * g + (z0 - sg * g) * e;
 }
 
@@ -131,10 +138,11 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
 {
     /* 1e-9 of the torques at stake: far below what moves any angle measurably */
     const double tol_rel = 1e-9;
-    double lin = 1.0 + m->b * cc / h;
+    double ih = 1.0 / h;
+    double lin = 1.0 + m->b * cc * ih;
     double zmax = fabs(z0) > m->gmax ? fabs(z0) : m->gmax;
-    double zb = m->s0 * zmax + 2.0 * m->s1 * zmax / h + fabs(dm);
-    double rhs0 = m->b * x0 / h + dm;
+    double zb = m->s0 * zmax + 2.0 * m->s1 * zmax * ih + fabs(dm);
+    double rhs0 = m->b * x0 * ih + dm;
     double lo = (rhs0 - zb) / lin, hi = (rhs0 + zb) / lin;
     /*
      * z1(x) has a kink at x = 0, where Newton would oscillate: decide the sign of x at the root
@@ -162,23 +170,23 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
     double x = 0.0, z1 = z0, dzdx, dzdg;
     for (it = 0; it < 100; it++) {
         x = x0 - cc * mm;
-        double v = x / h;
+        double v = x * ih;
         double dgdv;
         double g = stribeck_g(m, v, &dgdv);
         double s1 = sigma1_eff(m, v);
         z1 = bristle_z1(z0, x, g, &dzdx, &dzdg);
-        double zz = m->s0 * 0.5 * (z0 + z1) + s1 * (z1 - z0) / h;
+        double zz = m->s0 * 0.5 * (z0 + z1) + s1 * (z1 - z0) * ih;
         double f = mm * lin - rhs0 - zz;
         if (f > 0.0) {
             hi = mm;
         } else {
             lo = mm;
         }
-        dz = dzdx + dzdg * dgdv / h;
-        double fp = lin + cc * (0.5 * m->s0 + s1 / h) * dz;
+        dz = dzdx + dzdg * dgdv * ih;
+        double fp = lin + cc * (0.5 * m->s0 + s1 * ih) * dz;
         if (m->s1_vel) {
             /* d sigma1(v)/dv = -2 v / vs^2 sigma1(v): keeps Newton quadratic */
-            fp += cc * (-2.0 * v / (m->vs * m->vs)) * s1 * (z1 - z0) / (h * h);
+            fp += cc * (-2.0 * v * m->inv_vs * m->inv_vs) * s1 * (z1 - z0) * ih * ih;
         }
         double mn = fp > 0.0 ? mm - f / fp : 0.5 * (lo + hi);
         /*
@@ -225,13 +233,14 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
 {
     double h = p->h;
     double thp0 = y[0], wp0 = y[1], ths0 = y[2], ws0 = y[3], z0 = y[4];
-    double q = m->delta * dv / m->k;
-    double pf = (m->delta * vt - m->c * q) / m->k;
+    double ih = 1.0 / h;
+    double q = m->delta * dv * m->inv_k;
+    double pf = (m->delta * vt - m->c * q) * m->inv_k;
     double thp_free = pf * (1.0 - p->e11) + q * h + p->e11 * thp0 + p->e12 * (wp0 - q);
     double wp_free = q + p->e21 * (thp0 - pf) + p->e22 * (wp0 - q);
-    double h2i = h * h / (2.0 * m->is);
+    double h2i = h * h * 0.5 * m->inv_is;
     double x0 = thp_free - thp0 - ws0 * h + load * h2i;
-    double cc = (1.0 - p->e11) / m->k + h2i;
+    double cc = (1.0 - p->e11) * m->inv_k + h2i;
     int iters = 0;
     double x, z1;
     double dz1;
@@ -239,30 +248,30 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
     double dj1 = 0.0;
     if (m->order2) {
         double va = wp0 - ws0;
-        double vb = wp_free + mm * p->e21 / m->k - (ws0 + (mm - load) * h / m->is);
+        double vb = wp_free + mm * p->e21 * m->inv_k - (ws0 + (mm - load) * h * m->inv_is);
         double xm = 0.5 * x + 0.125 * h * (va - vb);
         /* only on a monotone path: a reversal inside is resolved by the step control */
         if (x != 0.0 && xm * x > 0.0 && fabs(xm) < fabs(x) && va * x >= 0.0 && vb * x >= 0.0) {
             double d1, d2;
-            double zm = bristle_z1(z0, xm, g_of(m, 2.0 * xm / h), &d1, &d2);
+            double zm = bristle_z1(z0, xm, g_of(m, 2.0 * xm * ih), &d1, &d2);
             double dev = zm - 0.5 * (z0 + z1);
             /* below 1e-3 g the correction changes nothing that matters: skip the solve */
             if (fabs(dev) > 1e-3 * m->gmin) {
                 double dm = m->s0 * (2.0 / 3.0) * dev;
                 dj1 = m->s0 * h * h * (z0 - z1) / 12.0 +
-                      sigma1_eff(m, x / h) * (2.0 * h / 3.0) * dev;
+                      sigma1_eff(m, x * ih) * (2.0 * h / 3.0) * dev;
                 /*
                  * The corrected torque is the first root moved by one Newton step on the
                  * linearisation of the first solve (its slope dz1): the correction is small, so
                  * what a full second solve would add is of its square (measured: no validation
                  * figure changes, and a step costs 0.7-1.0 fewer Newton iterations).
                  */
-                double s1 = sigma1_eff(m, x / h);
-                double zp = (0.5 * m->s0 + s1 / h) * dz1;
-                double lin = 1.0 + m->b * cc / h;
-                double f2 = m->b * dj1 / (m->mu * h) - dm + zp * dj1 / m->mu;
+                double s1 = sigma1_eff(m, x * ih);
+                double zp = (0.5 * m->s0 + s1 * ih) * dz1;
+                double lin = 1.0 + m->b * cc * ih;
+                double f2 = m->b * dj1 * m->inv_mu * ih - dm + zp * dj1 * m->inv_mu;
                 double mn = mm - f2 / (lin + cc * zp);
-                double xn = x0 - dj1 / m->mu - cc * mn;
+                double xn = x0 - dj1 * m->inv_mu - cc * mn;
                 z1 += dz1 * (xn - x);
                 x = xn;
                 mm = mn;
@@ -273,10 +282,10 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
     o->m = mm;
     o->x = x;
     o->z = z1;
-    o->thp = thp_free - mm * (1.0 - p->e11) / m->k - dj1 / m->ip;
-    o->wp = wp_free + mm * p->e21 / m->k;
-    o->ths = ths0 + ws0 * h + (mm - load) * h2i + dj1 / m->is;
-    o->ws = ws0 + (mm - load) * h / m->is;
+    o->thp = thp_free - mm * (1.0 - p->e11) * m->inv_k - dj1 * m->inv_ip;
+    o->wp = wp_free + mm * p->e21 * m->inv_k;
+    o->ths = ths0 + ws0 * h + (mm - load) * h2i + dj1 * m->inv_is;
+    o->ws = ws0 + (mm - load) * h * m->inv_is;
     if (!(isfinite(o->thp) && isfinite(o->wp) && isfinite(o->ths) && isfinite(o->ws) &&
           isfinite(o->z) && isfinite(mm))) {
         return -1;
@@ -298,7 +307,7 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
 #define SATURATED 1e-3
 static inline double dz_allowed(const Model *m, double z0, double z1)
 {
-    double r = (fabs(z0) > fabs(z1) ? fabs(z0) : fabs(z1)) / m->gmin;
+    double r = (fabs(z0) > fabs(z1) ? fabs(z0) : fabs(z1)) * m->inv_gmin;
     double w = r < 1.0 / ZLIN_WIDEN ? ZLIN_WIDEN : 1.0 / r;
     return m->eta * m->gmin * (w > 1.0 ? w : 1.0);
 }
@@ -375,6 +384,13 @@ static int model_init(Model *m, const double *pr, const double *ctl)
     m->wd = sqrt(m->w0sq - m->zw * m->zw);
     m->gmax = (m->ts > m->tc ? m->ts : m->tc) / m->s0;
     m->gmin = (m->ts < m->tc ? m->ts : m->tc) / m->s0;
+    m->gc = m->tc / m->s0;
+    m->gdelta = (m->ts - m->tc) / m->s0;
+    m->inv_k = 1.0 / m->k;
+    m->inv_ip = 1.0 / m->ip;
+    m->inv_is = 1.0 / m->is;
+    m->inv_vs = 1.0 / m->vs;
+    m->inv_gmin = 1.0 / m->gmin;
     if (!(h_max > 0.0 && h_min > 0.0 && h_min <= h_max && h_stick >= h_max && eta > 0.0)) {
         PyErr_SetString(PyExc_ValueError,
                         "step controls must satisfy 0 < h_min <= h_max <= h_stick, eta > 0");
@@ -397,6 +413,7 @@ static int model_init(Model *m, const double *pr, const double *ctl)
         return -1;
     }
     m->mu = m->ip * m->is / (m->ip + m->is);
+    m->inv_mu = 1.0 / m->mu;
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
     return 0;
@@ -524,11 +541,11 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
                 s.newton += o.iters;
                 double mm = o.m;
-                double aa = (m.delta * vt - m.c * y[1] - m.k * y[0] - mm) / m.ip -
-                            (mm - load) / m.is;
+                double aa = (m.delta * vt - m.c * y[1] - m.k * y[0] - mm) * m.inv_ip -
+                            (mm - load) * m.inv_is;
                 vb = o.wp - o.ws;
-                ab = (m.delta * (vt + dv * h) - m.c * o.wp - m.k * o.thp - mm) / m.ip -
-                     (mm - load) / m.is;
+                ab = (m.delta * (vt + dv * h) - m.c * o.wp - m.k * o.thp - mm) * m.inv_ip -
+                     (mm - load) * m.inv_is;
                 /* relative velocity inside the step: cubic Hermite through both ends */
                 double sref = va != 0.0 ? va : vb;
                 double fc = 1.0, vopp = 0.0;
