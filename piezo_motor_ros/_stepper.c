@@ -45,7 +45,7 @@ typedef struct {
     double k, c, ip, is, ts, tc, s0, s1, b, vs, alpha, delta;
     int s1_vel;
     /* derived; reciprocals because divisions dominate the cost of a Newton iteration */
-    double zw, wd, w0sq, gmax, gmin, gc, gdelta, inv_k, inv_ip, inv_is, inv_mu, inv_vs,
+    double zw, wd, w0sq, gmax, gmin, gc, inv_gc, gdelta, inv_k, inv_ip, inv_is, inv_mu, inv_vs,
         inv_gmin;
     /* stepping controls */
     double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu;
@@ -183,7 +183,8 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
             lo = mm;
         }
         dz = dzdx + dzdg * dgdv * ih;
-        double fp = lin + cc * (0.5 * m->s0 + s1 * ih) * dz;
+        double za = 0.5 * m->s0 + s1 * ih;
+        double fp = lin + cc * za * dz;
         if (m->s1_vel) {
             /* d sigma1(v)/dv = -2 v / vs^2 sigma1(v): keeps Newton quadratic */
             fp += cc * (-2.0 * v * m->inv_vs * m->inv_vs) * s1 * (z1 - z0) * ih * ih;
@@ -195,6 +196,16 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
          * Checked first: the last correction may land a hair outside the bracket.
          */
         int done = (fp > 0.0 && fabs(mn - mm) <= NEWTON_ACCEPT * tol) || hi - lo <= tol;
+        if (!done && fp > 0.0 && dgdv == 0.0 && !m->s1_vel) {
+            /*
+             * Beyond the Stribeck range g is constant and the curvature of F is exact:
+             * F'' = cc^2 za (dz1/dx) / g.  What is left after this correction is then
+             * F'' dM^2 / (2 F'), and the correction is accepted once that is below tol (at
+             * high preload this ends most solves after one iteration instead of two).
+             */
+            double dmn = mn - mm;
+            done = 0.5 * cc * cc * za * fabs(dzdx) * m->inv_gc * dmn * dmn <= tol * fp;
+        }
         if (!done && !(mn > lo && mn < hi)) {
             mn = 0.5 * (lo + hi);
         }
@@ -385,6 +396,7 @@ static int model_init(Model *m, const double *pr, const double *ctl)
     m->gmax = (m->ts > m->tc ? m->ts : m->tc) / m->s0;
     m->gmin = (m->ts < m->tc ? m->ts : m->tc) / m->s0;
     m->gc = m->tc / m->s0;
+    m->inv_gc = m->s0 / m->tc;
     m->gdelta = (m->ts - m->tc) / m->s0;
     m->inv_k = 1.0 / m->k;
     m->inv_ip = 1.0 / m->ip;
@@ -478,6 +490,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
     int err = 0;
     Py_ssize_t j = 0;
     double mf = m_prev;
+    /* rate of change of the step-mean friction torque over the last step boundary [N·m/s] */
+    double mf_rate = 0.0, h_last = 0.0;
     double h_next = h_prev > 0.0 ? h_prev : m.h_min;
     if (h_next > m.h_max) {
         h_next = m.h_max;
@@ -535,7 +549,9 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                     }
                     pp = &pcur;
                 }
-                if (take_step(&m, pp, y, vt, dv, load, mf, &o) < 0) {
+                /* Newton starts from the torque extrapolated to this step's middle */
+                double guess = mf + mf_rate * 0.5 * (h_last + h);
+                if (take_step(&m, pp, y, vt, dv, load, guess, &o) < 0) {
                     err = 1;
                     break;
                 }
@@ -608,6 +624,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 break;
             }
             double m_before = mf;
+            mf_rate = h_last > 0.0 ? (o.m - mf) / (0.5 * (h + h_last)) : 0.0;
+            h_last = h;
             y[0] = o.thp;
             y[1] = o.wp;
             y[2] = o.ths;
