@@ -151,12 +151,17 @@ def sweep(repeat):
     segments = drive.segments_until(100 / 8000.0)
     t_end = segments[-1, 1]
     ref = reference.integrate(PRELOAD, np.zeros(5), segments, [t_end]).samples[0, COL_THETA_S]
-    print('\n640 V, 8 kHz, friction x36, 100 cycles: error against torque_step')
+    print('\n640 V, 8 kHz, friction x36, 100 cycles: error against torque_step '
+          f'(RTF: best of {repeat})')
     print(f'{"torque_step N·m":>16s} {"error %":>9s} {"steps":>8s} {"RTF":>6s}')
     for torque_step in (1.0, 1.6e-3, 8e-4, 4e-4, 2e-4, 1e-4):
-        start = time.perf_counter()
-        res = fast.integrate(PRELOAD, np.zeros(5), segments, [t_end], torque_step=torque_step)
-        wall = time.perf_counter() - start
+        walls = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            res = fast.integrate(PRELOAD, np.zeros(5), segments, [t_end],
+                                 torque_step=torque_step)
+            walls.append(time.perf_counter() - start)
+        wall = min(walls)
         error = 100.0 * (res.samples[0, COL_THETA_S] - ref) / abs(ref)
         print(f'{torque_step:16.1e} {error:+9.3f} {res.stats["steps"]:8.0f} {t_end / wall:6.2f}')
     print('\n480 V, duty 0, fast integrator only: real-time factor against frequency '
