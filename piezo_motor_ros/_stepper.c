@@ -11,7 +11,8 @@
  *   - the rotor is propagated exactly under the same constant M and the load torque;
  *   - the LuGre bristle is advanced over space (exact for a monotone relative displacement x at
  *     constant g), and M = sigma0 (z0 + z1)/2 + sigma1 (z1 - z0)/h + B x/h is solved implicitly:
- *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket);
+ *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket,
+ *     started from the torque extrapolated from the last two steps);
  *   - step sizes adapt: fine steps where the bristle moves (velocity reversals) or the friction
  *     torque changes fast (torque_step), coarse steps in deep slip, long steps while stuck and
  *     the stator is quiet;
