@@ -262,8 +262,13 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
         double va = wp0 - ws0;
         double vb = wp_free + mm * p->e21 * m->inv_k - (ws0 + (mm - load) * h * m->inv_is);
         double xm = 0.5 * x + 0.125 * h * (va - vb);
-        /* only on a monotone path: a reversal inside is resolved by the step control */
-        if (x != 0.0 && xm * x > 0.0 && fabs(xm) < fabs(x) && va * x >= 0.0 && vb * x >= 0.0) {
+        /*
+         * only on a monotone path (a reversal inside is resolved by the step control), or one
+         * that starts on a reversal: what is left of the old direction, under |va| h, is
+         * below a tenth of the step's displacement
+         */
+        if (x != 0.0 && xm * x > 0.0 && fabs(xm) < fabs(x) &&
+            (va * x >= 0.0 || fabs(va) * h < 0.1 * fabs(x)) && vb * x >= 0.0) {
             double d1, d2;
             double zm = bristle_z1(z0, xm, g_of(m, 2.0 * xm * ih), &d1, &d2);
             double dev = zm - 0.5 * (z0 + z1);
@@ -603,7 +608,14 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 if (tries > 60 || h <= m.h_min * (1.0 + 1e-9)) {
                     break;
                 }
-                if (crossed && relevant && 0.5 * vopp * (1.0 - fc) * h > eps_rev * m.gmin) {
+                /*
+                 * Displacement on each side of the reversal (triangles under the velocity).
+                 * A step that starts just before a reversal, where hardly any displacement is
+                 * left in the old direction, counts as starting on it: the bristle then moves
+                 * over a path that is monotone to within that sliver.
+                 */
+                double x_new = 0.5 * vopp * (1.0 - fc) * h, x_old = 0.5 * fabs(va) * fc * h;
+                if (crossed && relevant && x_new > eps_rev * m.gmin && x_old > eps_rev * m.gmin) {
                     /* land on the reversal instead of stepping over it */
                     h = fc * h;
                 } else if (dzs > dz_allowed(&m, y[4], o.z) && h > m.h_bristle * (1.0 + 1e-9)) {
@@ -671,9 +683,14 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 double base = hits_end && h < h_next ? h_next : h;
                 double hn = base * f;
                 if (fabs(o.z) > 0.5 * m.gmin && vb * ab < 0.0) {
+                    /*
+                     * land on a coming reversal; one closer than h_bristle is stepped over
+                     * from here (the next step starts on it, see above), not approached in
+                     * ever shorter steps
+                     */
                     double tz = fabs(vb / ab);
                     if (hn > tz) {
-                        hn = tz;
+                        hn = tz > m.h_bristle ? tz : m.h_bristle;
                     }
                 }
                 h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
