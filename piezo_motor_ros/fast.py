@@ -22,7 +22,8 @@ of drive segments (thousands of steps), never once per step. The scheme:
   the step-mean friction torque by at most ``torque_step`` from one step to the next (but
   these bounds never cut a step below ``bristle_step``), a step over which the relative
   velocity reverses (tested on a cubic Hermite interpolant of it) is shortened to land on the
-  reversal, deep slip with a saturated bristle runs at ``max_step`` and a stuck rotor under a
+  reversal (unless it starts within a sliver of the reversal, which it then steps over), deep
+  slip with a saturated bristle runs at ``max_step`` and a stuck rotor under a
   quiet stator at ``stick_step``;
 * the step grid hits every drive breakpoint and every sample time exactly.
 
