@@ -689,8 +689,9 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                      * ever shorter steps
                      */
                     double tz = fabs(vb / ab);
-                    if (hn > tz) {
-                        hn = tz > m.h_bristle ? tz : m.h_bristle;
+                    double cap = tz > m.h_bristle ? tz : m.h_bristle;
+                    if (hn > cap) {
+                        hn = cap;
                     }
                 }
                 h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
