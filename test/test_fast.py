@@ -69,7 +69,8 @@ def test_fast_matches_reference(amplitude, frequency, cycles, duty, load):
     (640.0, 10000.0, 100),
     pytest.param(640.0, 4000.0, 100, marks=pytest.mark.xfail(
         strict=True, reason='known: with the velocity-dependent sigma1, 100 cycles at 4 kHz '
-        '(net motion only 1.4e-3 rad) are 30-50 % off (README, Benchmarks)')),
+        '(net motion only 1.4e-3 rad) are 20-55 % off, depending on rounding (README, '
+        'Benchmarks)')),
 ])
 def test_velocity_dependent_sigma1_matches_reference(amplitude, frequency, cycles):
     params = MotorParams(sigma1_velocity_dependent=True)
