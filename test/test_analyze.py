@@ -23,7 +23,7 @@ import pytest
 from rclpy.node import Node
 from ros_helpers import Graph, overrides
 from std_msgs.msg import Float64MultiArray
-from test_recording import record_sim_run
+from test_recording import record_one_second, record_sim_run
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 PLOTS = ('rotor_angle.png', 'vibrometer_velocity.png', 'step_sizes.png')
@@ -57,16 +57,8 @@ def check_png(path):
 @pytest.fixture(scope='module')
 def built_in_bag(tmp_path_factory):
     """Record the ~1 s run of the recording tests (480 Vpp, 100 Hz, 100 kHz vibrometer)."""
-    import rclpy
-
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        bag = tmp_path_factory.mktemp('an') / 'run'
-        result = record_sim_run(context, bag)
-    finally:
-        rclpy.try_shutdown(context=context)
-    return bag, result['end_ns']
+    result = record_one_second(tmp_path_factory, 'an')
+    return result['bag'], result['end_ns']
 
 
 @pytest.fixture(scope='module')

@@ -115,20 +115,29 @@ def stamp_ns(msg):
     return msg.header.stamp.sec * NS + msg.header.stamp.nanosec
 
 
-@pytest.fixture(scope='module')
-def one_second_bag(tmp_path_factory):
-    """Record the 1 s run of the issue with the built-in recorder (MCAP)."""
+def record_one_second(tmp_path_factory, prefix):
+    """
+    Record the ~1 s run of record_sim_run in a context of its own (for module fixtures).
+
+    Returns record_sim_run's dict plus ``bag``, the bag's path.
+    """
     import rclpy
 
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        bag = tmp_path_factory.mktemp('rec') / 'run'
+        bag = tmp_path_factory.mktemp(prefix) / 'run'
         result = record_sim_run(context, bag)
     finally:
         rclpy.try_shutdown(context=context)
     result['bag'] = bag
     return result
+
+
+@pytest.fixture(scope='module')
+def one_second_bag(tmp_path_factory):
+    """Record the 1 s run of the issue with the built-in recorder (MCAP)."""
+    return record_one_second(tmp_path_factory, 'rec')
 
 
 def test_bag_has_metadata_and_mcap_storage(one_second_bag):
