@@ -486,8 +486,9 @@ class Drive:
         self._v = 0.0
         self._k = j1 + 1
         self._completed = j1 + 1
-        if cmd.cycles > 0 and self._completed >= cmd.cycles:
-            self._enter('idle')
-        elif self._pending is not None:
+        # a command that arrived during the burst's last period applies at its end, as any other
+        if self._pending is not None:
             self._start(self._pending)
+        elif cmd.cycles > 0 and self._completed >= cmd.cycles:
+            self._enter('idle')
         return rows

@@ -109,6 +109,25 @@ def test_burst_ending_exactly_at_window_end():
     assert drive.mode == 'idle' and not drive.busy and drive.cycles_completed == 2
 
 
+def test_change_in_the_last_period_of_a_burst_applies_at_its_end():
+    # the burst's last period is running when the new command comes: it must start when that
+    # period ends, not be left pending while the drive goes idle (it was, once: a lost command)
+    drive = Drive()
+    drive.set_command(DriveCommand(A, F, 0.0, 1, 2))
+    first = drive.segments_until(1.5 * T)
+    new = DriveCommand(320.0, F, 0.0, 1, 0)
+    drive.set_command(new)
+    assert drive.pending == new
+    seg = np.concatenate([first, drive.segments_until(4 * T)])
+    check_contiguous(seg)
+    saw = expected_sawtooth(2, T)
+    # the second rise is split where the first window ended
+    split = [[T, 1.5 * T, 0.0, A / 2], [1.5 * T, 2 * T, A / 2, A]]
+    assert_array_equal(seg[:5], [saw[0], saw[1], *split, saw[3]])
+    assert_array_equal(seg[5:], expected_sawtooth(2, T, t0=2 * T, amp=320.0))
+    assert drive.active == new and drive.pending is None and drive.busy
+
+
 def test_change_mid_period_takes_effect_at_period_end():
     drive = Drive()
     drive.set_command(DriveCommand(A, F, 0.5))
