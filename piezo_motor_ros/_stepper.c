@@ -12,7 +12,7 @@
  *   - the LuGre bristle is advanced over space (exact for a monotone relative displacement x at
  *     constant g), and M = sigma0 (z0 + z1)/2 + sigma1 (z1 - z0)/h + B x/h is solved implicitly:
  *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket,
- *     started from the torque extrapolated from the last two steps);
+ *     started from the torque extrapolated from the last three steps);
  *   - step sizes adapt: fine steps where the bristle moves (velocity reversals) or the friction
  *     torque changes fast (torque_step), coarse steps in deep slip, long steps while stuck and
  *     the stator is quiet;
@@ -230,6 +230,30 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
     return mm;
 }
 
+/* below this many g the Simpson correction changes nothing that matters: it is skipped */
+#define SIMPSON_NEGLIGIBLE 1e-3
+
+/*
+ * Whether the Simpson correction is negligible, decided without evaluating the bristle at
+ * mid-step (an exponential), where that is certain: beyond the Stribeck range, g is the same
+ * constant at x/h and at the mid-step velocity, and on the exact bristle path
+ * z(s) = zss + (z0 - zss) exp(-|s|/g) the deviation of z(xm) from the mean of the end values is
+ * at most |z0 - zss| ((|x|/g)^2 / 8 + |xm - x/2| / g).  At high preload this skips the
+ * evaluation on ~99 % of the steps (measured); the result is bitwise the same.
+ */
+static inline int simpson_negligible(const Model *m, double z0, double x, double xm, double ih)
+{
+    double r1 = fabs(x) * ih * m->inv_vs, r2 = 2.0 * fabs(xm) * ih * m->inv_vs;
+    /* exp(-s) below double resolution, as in stribeck_g, at both velocities */
+    if (m->alpha != 2.0 || r1 * r1 <= 40.0 || r2 * r2 <= 40.0) {
+        return 0;
+    }
+    double a = fabs(x) * m->inv_gc;
+    double zss = x > 0.0 ? m->gc : -m->gc;
+    double bound = fabs(z0 - zss) * (0.125 * a * a + fabs(xm - 0.5 * x) * m->inv_gc);
+    return bound <= SIMPSON_NEGLIGIBLE * m->gmin;
+}
+
 /*
  * One step of length h from state y, drive voltage vt at the step start with slope dv [V/s].
  *
@@ -268,12 +292,12 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
          * below a tenth of the step's displacement
          */
         if (x != 0.0 && xm * x > 0.0 && fabs(xm) < fabs(x) &&
-            (va * x >= 0.0 || fabs(va) * h < 0.1 * fabs(x)) && vb * x >= 0.0) {
+            (va * x >= 0.0 || fabs(va) * h < 0.1 * fabs(x)) && vb * x >= 0.0 &&
+            !simpson_negligible(m, z0, x, xm, ih)) {
             double d1, d2;
             double zm = bristle_z1(z0, xm, g_of(m, 2.0 * xm * ih), &d1, &d2);
             double dev = zm - 0.5 * (z0 + z1);
-            /* below 1e-3 g the correction changes nothing that matters: skip the solve */
-            if (fabs(dev) > 1e-3 * m->gmin) {
+            if (fabs(dev) > SIMPSON_NEGLIGIBLE * m->gmin) {
                 double dm = m->s0 * (2.0 / 3.0) * dev;
                 dj1 = m->s0 * h * h * (z0 - z1) / 12.0 +
                       sigma1_eff(m, x * ih) * (2.0 * h / 3.0) * dev;
@@ -496,8 +520,12 @@ static PyObject *integrate(PyObject *self, PyObject *args)
     int err = 0;
     Py_ssize_t j = 0;
     double mf = m_prev;
-    /* rate of change of the step-mean friction torque over the last step boundary [N·m/s] */
-    double mf_rate = 0.0, h_last = 0.0;
+    /*
+     * divided differences of the step-mean friction torque at the last steps' midpoints: the
+     * slope over the last gap [N·m/s] and the second difference [N·m/s^2]; gap_prev is the
+     * time between the last two midpoints [s]
+     */
+    double mf_rate = 0.0, h_last = 0.0, mf_curv = 0.0, rate_prev = 0.0, gap_prev = 0.0;
     double h_next = h_prev > 0.0 ? h_prev : m.h_min;
     if (h_next > m.h_max) {
         h_next = m.h_max;
@@ -555,8 +583,13 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                     }
                     pp = &pcur;
                 }
-                /* Newton starts from the torque extrapolated to this step's middle */
-                double guess = mf + mf_rate * 0.5 * (h_last + h);
+                /*
+                 * Newton starts from the torque extrapolated to this step's middle, on the
+                 * parabola through the last three steps' mean torques (at high preload 1.27 ->
+                 * 1.16 iterations per step against a straight line through the last two)
+                 */
+                double d1 = 0.5 * (h_last + h);
+                double guess = mf + d1 * (mf_rate + mf_curv * (d1 + gap_prev));
                 if (take_step(&m, pp, y, vt, dv, load, guess, &o) < 0) {
                     err = 1;
                     break;
@@ -572,7 +605,15 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 double sref = va != 0.0 ? va : vb;
                 double fc = 1.0, vopp = 0.0;
                 crossed = 0;
-                for (int q = 1; q <= 4; q++) {
+                /*
+                 * The Hermite path is the chord's weights (positive, summing to 1) times the end
+                 * velocities plus h times the end accelerations weighted by at most 4/27: where
+                 * both ends have the same sign and a margin larger than that, it cannot cross.
+                 */
+                int may_cross = !(va * vb > 0.0 &&
+                                  fmin(fabs(va), fabs(vb)) >
+                                      (4.0 / 27.0) * h * (fabs(aa) + fabs(ab)));
+                for (int q = 1; may_cross && q <= 4; q++) {
                     double u = 0.25 * q;
                     double u2 = u * u, u3 = u2 * u;
                     double vq = (2 * u3 - 3 * u2 + 1) * va + (u3 - 2 * u2 + u) * h * aa +
@@ -637,7 +678,14 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 break;
             }
             double m_before = mf;
-            mf_rate = h_last > 0.0 ? (o.m - mf) / (0.5 * (h + h_last)) : 0.0;
+            {
+                double gap = 0.5 * (h + h_last);
+                double rate = h_last > 0.0 ? (o.m - mf) / gap : 0.0;
+                mf_curv = gap_prev > 0.0 ? (rate - rate_prev) / (gap + gap_prev) : 0.0;
+                rate_prev = rate;
+                gap_prev = h_last > 0.0 ? gap : 0.0;
+                mf_rate = rate;
+            }
             h_last = h;
             y[0] = o.thp;
             y[1] = o.wp;

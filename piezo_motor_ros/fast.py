@@ -11,7 +11,7 @@ of drive segments (thousands of steps), never once per step. The scheme:
   space", exact for monotone x), and the friction torque
   ``M = sigma0 (z0 + z1) / 2 + sigma1 (z1 - z0) / h + B x / h`` is solved implicitly: x is
   affine in M, which leaves one monotone scalar equation (Newton inside a bisection bracket,
-  split at the kink x = 0, started from the torque extrapolated from the last two steps, and
+  split at the kink x = 0, started from the torque extrapolated from the last three steps, and
   stopped once the error left is below 1e-9 of the torque);
 * where the bristle moves inside a step, a second pass replaces the trapezoidal time average
   of z by Simpson's rule, with the bristle at mid-step taken from the cubic Hermite path of
