@@ -107,7 +107,7 @@ def test_high_preload_8_khz_long_run(high_preload):
 def test_newton_needs_few_iterations_at_high_preload(high_preload):
     # Newton starts from the extrapolated torque and, beyond the Stribeck range, stops once
     # the error left is known to be below its tolerance: most steps of this case then need one
-    # iteration (measured 1.29 per step; 2.02 with the plain stopping rule). A count, not a
+    # iteration (measured 1.16 per step; 2.02 with the plain stopping rule). A count, not a
     # timing: it guards the cost per step without depending on the machine.
     params, segments, _ = high_preload
     stats = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]]).stats
