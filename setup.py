@@ -44,7 +44,10 @@ setup(
         Extension(
             'piezo_motor_ros._stepper',
             sources=['piezo_motor_ros/_stepper.c'],
-            extra_compile_args=['-O3'],
+            # exp() and sqrt() need not set errno (nothing reads it): sqrt becomes one
+            # instruction without a library fallback (measured 1.03x at high preload, bitwise
+            # the same results)
+            extra_compile_args=['-O3', '-fno-math-errno'],
         ),
     ],
     data_files=[
