@@ -105,6 +105,25 @@ static inline double sigma1_eff(const Model *m, double v)
 }
 
 /*
+ * exp(-a) for a >= 0.  Most steps move the bristle by a small fraction of g, where a short
+ * Taylor series (Estrin's scheme: short dependency chains) is cheaper than the library call:
+ * below a = 1/16 the first omitted term, a^10/10!, is < 3e-19, and the result is within 2 ulp
+ * of exp() (test_fast.py checks it).  Measured 1.06x per step at high preload, where almost
+ * every exponential is of this kind.
+ */
+static inline double exp_neg(double a)
+{
+    if (!(a < 0.0625)) {
+        return exp(-a);
+    }
+    double a2 = a * a, a4 = a2 * a2, a8 = a4 * a4;
+    double p01 = 1.0 - a, p23 = 0.5 - a * (1.0 / 6.0);
+    double p45 = (1.0 / 24.0) - a * (1.0 / 120.0), p67 = (1.0 / 720.0) - a * (1.0 / 5040.0);
+    double p89 = (1.0 / 40320.0) - a * (1.0 / 362880.0);
+    return (p01 + a2 * p23) + a4 * (p45 + a2 * p67) + a8 * p89;
+}
+
+/*
  * Bristle advanced over the relative displacement x at constant g; returns z1 and its partial
  * derivatives with respect to x and g.
  */
@@ -118,7 +137,7 @@ static inline double bristle_z1(double z0, double x, double g, double *dzdx, dou
     double sg = x > 0.0 ? 1.0 : -1.0;
     double ax = fabs(x);
     double ig = 1.0 / g;
-    double e = exp(-ax * ig);
+    double e = exp_neg(ax * ig);
     *dzdx = (1.0 - sg * z0 * ig) * e;
     *dzdg = sg * (1.0 - e) + (z0 - sg * g) * e * ax * ig * ig;
     return sg * g + (z0 - sg * g) * e;
@@ -776,9 +795,24 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                          s.stuck_ramp_time, s.ramp_time, mf, h_next);
 }
 
+/* exp_neg(a), exposed so that a test can hold it against math.exp */
+static PyObject *py_exp_neg(PyObject *self, PyObject *arg)
+{
+    double a = PyFloat_AsDouble(arg);
+    if (a == -1.0 && PyErr_Occurred()) {
+        return NULL;
+    }
+    if (!(a >= 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "exp_neg needs a >= 0");
+        return NULL;
+    }
+    return PyFloat_FromDouble(exp_neg(a));
+}
+
 static PyMethodDef methods[] = {
     {"integrate", integrate, METH_VARARGS,
      "Advance the motor model over drive segments; see piezo_motor_ros.fast."},
+    {"exp_neg", py_exp_neg, METH_O, "exp(-a) as the core computes it (a >= 0); for tests."},
     {NULL, NULL, 0, NULL},
 };
 

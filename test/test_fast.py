@@ -130,6 +130,19 @@ def test_torque_step_bound_converges_at_high_preload(high_preload):
     assert errors[4e-4] < RTOL and errors[1e-4] < RTOL, errors
 
 
+def test_core_exponential_matches_math_exp():
+    # the core's exp(-a) is a short Taylor series below a = 1/16 and the library call above;
+    # both must agree with math.exp to a few ulp on either side of the switch
+    from piezo_motor_ros import _stepper
+    grid = np.concatenate([[0.0, 1e-300, 1e-12], np.geomspace(1e-9, 0.0625, 4001),
+                           np.linspace(0.0, 0.07, 7001), [0.0625 - 1e-17, 0.0625, 0.5, 40.0]])
+    got = np.array([_stepper.exp_neg(float(a)) for a in grid])
+    want = np.exp(-grid)
+    assert_allclose(got, want, rtol=4.5e-16, atol=0.0)
+    with pytest.raises(ValueError, match='a >= 0'):
+        _stepper.exp_neg(-1.0)
+
+
 def test_converges_to_reference_as_step_shrinks():
     # fixed steps (min = max) of the plain scheme: the error must fall with the step
     params = MotorParams()
