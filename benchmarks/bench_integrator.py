@@ -1,18 +1,22 @@
 """
 Benchmark of the fast integrator against the reference, measured in the same run.
 
-    python benchmarks/bench_integrator.py [--repeat 5] [--sweep]
+    python benchmarks/bench_integrator.py [--repeat 5] [--ref-repeat 3] [--sweep]
 
 For each case (issue 3; "sigma1(v)" rows use the velocity-dependent sigma1): simulated time,
 wall time and real-time factor of the fast integrator
 (best of ``--repeat`` runs), its error in the final rotor angle against the reference (scipy
-LSODA, rtol 1e-10), the reference's own real-time factor, and the speed ratio. Targets: real-time
+LSODA, rtol 1e-10), the reference's own real-time factor (best of ``--ref-repeat`` runs: a
+single run, caught by a slow moment of the machine, would flatter the ratio), and the speed
+ratio of the two best wall times. Targets: real-time
 factor >= 10 from 100 Hz to 1 kHz and >= 1 at 10 kHz, every error <= 0.5 %, >= 300x the
 reference. Not a test: the numbers depend on the machine and its load. ``--sweep`` adds the
 error of the high-preload case against the fast integrator's ``torque_step`` control, the
 fast integrator's real-time factor from 100 Hz to 1 kHz at 480 Vpp (no reference there), and the
 "ceiling": the constant-sigma1 cases rerun with the loosest step controls, which bounds what
-tuning the controls can reach.
+tuning the controls can reach, and the "spread": the errors of the same cases with
+``bristle_step`` 10 % off its default either way, because the error of a 100-cycle run is not
+smooth in the step controls (a changed step pattern moves it by up to a few tenths of a percent).
 """
 
 import argparse
@@ -66,6 +70,8 @@ def machine():
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--repeat', type=int, default=5, help='fast runs per case (best kept)')
+    parser.add_argument('--ref-repeat', type=int, default=3,
+                        help='reference runs per case (best kept)')
     parser.add_argument('--sweep', action='store_true',
                         help='also sweep torque_step on the high-preload case')
     args = parser.parse_args()
@@ -85,9 +91,12 @@ def main():
         drive.set_command(DriveCommand(amplitude, frequency, 0.0, 1, cycles))
         segments = drive.segments_until(cycles / frequency)
         t_end = segments[-1, 1]
-        start = time.perf_counter()
-        ref = reference.integrate(params, np.zeros(5), segments, [t_end])
-        ref_wall = time.perf_counter() - start
+        ref_walls = []
+        for _ in range(max(1, args.ref_repeat)):
+            start = time.perf_counter()
+            ref = reference.integrate(params, np.zeros(5), segments, [t_end])
+            ref_walls.append(time.perf_counter() - start)
+        ref_wall = min(ref_walls)
         walls = []
         for _ in range(args.repeat):
             start = time.perf_counter()
@@ -108,6 +117,7 @@ def main():
     if args.sweep:
         sweep(args.repeat)
         ceiling(args.repeat, references)
+        spread(references)
 
 
 #: The loosest step controls worth trying: the bristle may move a whole T_c / sigma0 per step, no
@@ -142,6 +152,36 @@ def ceiling(repeat, references):
             error = 100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref)
             print(f'{label:34s} {name:>9s} {res.stats["steps"] / cycles:13.0f} '
                   f'{t_end / min(walls):7.2f} {error:+9.3f}')
+
+
+#: Relative changes of ``bristle_step`` for :func:`spread`.
+SPREAD_FACTORS = (0.9, 0.95, 1.0, 1.05, 1.1)
+
+
+def spread(references):
+    """
+    Print the errors of the constant-sigma1 cases with ``bristle_step`` a little off default.
+
+    The step pattern decides how local errors add up over 100 cycles, so a 5 % change of one
+    control can move the final-angle error by tenths of a percent either way: the worst error
+    over these neighbours, not the one at the default, is the accuracy to quote.
+    """
+    print('\nspread: error % with bristle_step x ' + ', '.join(f'{f:g}' for f in SPREAD_FACTORS)
+          + f' (default {fast.DEFAULT_BRISTLE_STEP:g} s)')
+    worst = 0.0
+    for label, params, amplitude, frequency, cycles, target in CASES:
+        if params.sigma1_velocity_dependent:
+            continue
+        segments, a_ref = references[label]
+        t_end = segments[-1, 1]
+        errors = []
+        for factor in SPREAD_FACTORS:
+            res = fast.integrate(params, np.zeros(5), segments, [t_end],
+                                 bristle_step=factor * fast.DEFAULT_BRISTLE_STEP)
+            errors.append(100.0 * (res.samples[0, COL_THETA_S] - a_ref) / abs(a_ref))
+        worst = max(worst, max(abs(e) for e in errors))
+        print(f'{label:34s} ' + ' '.join(f'{e:+8.3f}' for e in errors))
+    print(f'worst over the spread: {worst:.3f} % (target <= 0.5 %)')
 
 
 def sweep(repeat):
