@@ -41,6 +41,6 @@
       bandwidth: 20000.0              # vibrometer low-pass bandwidth [Hz]
       seed: 0                         # seed of the vibrometer noise generator [-]
     integrator:
-      max_step: 4.0e-6                # largest step of the fast integrator [s]
+      max_step: 3.0e-6                # largest step of the fast integrator [s]
       torque_step: 4.0e-4             # largest friction-torque change between steps [N·m]
       batch_rate: 100.0               # simulation batches per second (wall timer rate) [Hz]

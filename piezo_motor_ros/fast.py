@@ -39,10 +39,12 @@ import numpy as np
 from piezo_motor_ros import _stepper
 from piezo_motor_ros.integration import check_inputs, IntegrationResult
 
-#: Largest step in slip or ringing [s]: a quarter of the stator's 16.9 µs period, the bound
-#: beyond which two reversals could hide inside one step (measured against 2e-6 s: 14 % fewer
-#: steps at 1 kHz, 20 % at 10 kHz, errors as small; README "Fast integrator").
-DEFAULT_MAX_STEP = 4e-6
+#: Largest step in slip or ringing [s]. A quarter of the stator's 16.9 µs period is the bound
+#: beyond which two reversals could hide inside one step; below it, what decides is measured
+#: (README "Fast integrator"): against 2e-6 s, 3e-6 s takes 9 % fewer steps at 1 kHz and 14 %
+#: at 10 kHz with errors as small, while 4e-6 s, 5 % fewer again, makes Fig. 10's duty-2 %
+#: step 7x as wrong (0.68 % of the duty-0 step instead of 0.09-0.10 %).
+DEFAULT_MAX_STEP = 3e-6
 #: Smallest step [s], reached only inside velocity reversals.
 DEFAULT_MIN_STEP = 1e-9
 #: Step while stuck with a quiet stator [s].

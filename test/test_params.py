@@ -62,7 +62,7 @@ def test_shipped_yaml_writes_floats_as_floats_and_has_node_keys():
         'drive.duty': 0.0, 'drive.direction': 1, 'drive.cycles': 0,
         'vibrometer.sample_rate': 100000.0, 'vibrometer.radius': 0.001,
         'vibrometer.noise_density': 0.0, 'vibrometer.bandwidth': 20000.0,
-        'integrator.max_step': 4.0e-6, 'integrator.torque_step': 4.0e-4}
+        'integrator.max_step': 3.0e-6, 'integrator.torque_step': 4.0e-4}
     text = CONFIG.read_text()
     assert text.startswith('#') and '/**:\n  ros__parameters:\n' in text
     for line in text.splitlines():
