@@ -51,10 +51,11 @@ DEFAULT_MIN_STEP = 1e-9
 DEFAULT_STICK_STEP = 1e-5
 #: Largest change of the bristle deflection per step, as a fraction of T_c / sigma0.
 DEFAULT_ETA = 0.1
-#: The bristle bound ``eta`` never cuts a step below this [s]: a reversal transition lasts
-#: ~0.3 µs, and with the Simpson correction two or three steps resolve it (measured: 2e-7 s
-#: keeps every test case within 0.1 % of the reference and is 2-3x faster above 1 kHz than
-#: no floor; 4e-7 s is 1.3 % off at 10 kHz). Reversal landing still cuts steps shorter.
+#: The bristle and torque bounds never cut a step below this [s]: a reversal transition lasts
+#: ~0.3 µs and is damper-dominated (the damper relaxes the relative velocity in 0.17 µs).
+#: Measured with this core (README "Benchmarks"): 2e-7 s takes 27 % fewer steps at 1 kHz but
+#: is 0.57 % off at friction x36 and 0.38 % at 10 kHz; within 10 % of 1e-7 s the benchmark
+#: errors stay below 0.17 %. Reversal landing still cuts steps shorter.
 DEFAULT_BRISTLE_STEP = 1e-7
 #: Largest change of the step-mean friction torque from one step to the next [N·m], an
 #: absolute tolerance (like an ODE solver's atol): where the bristle damper dominates the
@@ -62,7 +63,7 @@ DEFAULT_BRISTLE_STEP = 1e-7
 #: stator period, and a step that holds it constant over ~1 µs is biased. The bound only bites
 #: when the friction is strong against this value (0.17 % of the full-scale drive torque
 #: delta * 640 V): at Table 2's friction it costs ~5-10 % more steps, at the paper's 3.6 N
-#: preload (friction x36) it takes the 8 kHz, 100-cycle error from 3.4 % to ~0.2 %
+#: preload (friction x36) it takes the 8 kHz, 100-cycle error from 7.6 % to 0.13 %
 #: (measured, README "Fast integrator").
 DEFAULT_TORQUE_STEP = 4e-4
 #: Largest ``torque_step`` the model and the node accept [N·m]: four times the full-scale
