@@ -257,8 +257,9 @@ static double solve_torque(const Model *m, double h, double x0, double cc, doubl
  * mid-step (an exponential), where that is certain: beyond the Stribeck range, g is the same
  * constant at x/h and at the mid-step velocity, and on the exact bristle path
  * z(s) = zss + (z0 - zss) exp(-|s|/g) the deviation of z(xm) from the mean of the end values is
- * at most |z0 - zss| ((|x|/g)^2 / 8 + |xm - x/2| / g).  At high preload this skips the
- * evaluation on ~99 % of the steps (measured); the result is bitwise the same.
+ * at most |z0 - zss| ((|x|/g)^2 / 8 + |xm - x/2| / g) (z1 here is the solved end value, the
+ * path's to Newton's tolerance).  At high preload this skips the evaluation on ~99 % of the
+ * steps; on every benchmark case the results are bit for bit those without it (measured).
  */
 static inline int simpson_negligible(const Model *m, double z0, double x, double xm, double ih)
 {
