@@ -31,6 +31,7 @@ import numpy as np
 
 from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.params import default_params, load_params, MotorParams, ParameterError
+from piezo_motor_ros.simulate import SIM_NODE_NAME
 
 #: Resolution of the PNGs [dots per inch]: small files, readable at 100 %.
 DPI = 90
@@ -399,7 +400,8 @@ def model_params_of(data, params_file=None):
 
     """
     if params_file:
-        return load_params(params_file, base=default_params()), params_file
+        return (load_params(params_file, node_name=SIM_NODE_NAME, base=default_params()),
+                params_file)
     _, _, node_params = _startup_settings(data.custom_data)
     picked = {k: v for k, v in node_params.items()
               if k in MotorParams.__dataclass_fields__}
@@ -607,12 +609,28 @@ def predict(command, params, load_torque=0.0, slew_rate=None):
                         model_options=options)
 
 
+#: Slack [s] allowed at either end of a segment for a diagnostics window that lies inside it:
+#: the node stamps in batches, and a command takes effect at the end of a batch.
+REPORT_SLACK = 0.05
+#: Diagnostics period of the node [s], the window of the first report of a bag.
+REPORT_PERIOD = 1.0
+
+
 def _regime_reported(data, t0_ns, t_start, t_end):
-    """Most frequent regime the node reported in diagnostics within a span, or None."""
+    """
+    Most frequent regime the node reported in diagnostics for a span, or None.
+
+    A report describes the time since the report before it, so it votes only for a span that
+    holds its whole window: a report whose window straddles a change of drive would give one
+    segment the regime of its neighbour.
+    """
     votes = {}
+    previous = None
     for stamp, statuses in data.diagnostics:
         t = (stamp - t0_ns) * 1e-9
-        if not t_start <= t <= t_end + 1.5:
+        since = t - REPORT_PERIOD if previous is None else previous
+        previous = t
+        if not (since >= t_start - REPORT_SLACK and t <= t_end + REPORT_SLACK):
             continue
         for values in statuses.values():
             regime = values.get('regime')

@@ -11,6 +11,7 @@ import math
 import numbers
 import os
 from pathlib import Path
+import re
 import sys
 
 import numpy as np
@@ -334,6 +335,24 @@ def _is_node_key(name):
     return name in NODE_KEYS or name.split('.', 1)[0] in NODE_NAMESPACES
 
 
+class RosParamsLoader(yaml.SafeLoader):
+    """
+    YAML loader that types plain scalars as the ROS 2 parameter parser does.
+
+    PyYAML follows YAML 1.1, where ``1e3``, ``3e-6`` or ``1.0e3`` (no dot, or no sign in the
+    exponent) are strings. ``rcl_yaml_param_parser`` reads every plain scalar that ``strtod``
+    accepts as a double, so a file that ``ros2 run ... --params-file`` takes must load here
+    too. Quoted scalars stay strings, as there.
+    """
+
+
+RosParamsLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][-+]?[0-9]+)?'
+               r'|[iI][nN][fF](?:[iI][nN][iI][tT][yY])?|[nN][aA][nN])$'),
+    list('-+.0123456789iInN'))
+
+
 def read_ros_parameters(path, node_name=None):
     """
     Read the ``ros__parameters`` of a ROS 2 parameters YAML file as a flat dict.
@@ -343,8 +362,9 @@ def read_ros_parameters(path, node_name=None):
     path : str or os.PathLike
         The YAML file (``/**: ros__parameters: {...}`` or ``<node>: ros__parameters: {...}``).
     node_name : str, optional
-        Node whose section is used on top of ``/**`` (with or without a leading ``/``).
-        Without it, ``/**`` is used, or the only section of the file.
+        Node whose section is used on top of ``/**`` (with or without a leading ``/``), as
+        ROS applies a file to a node. Without it, or without a section for it, ``/**`` is
+        used, or else the only section of the file.
 
     Returns
     -------
@@ -360,8 +380,8 @@ def read_ros_parameters(path, node_name=None):
     path = Path(path)
     try:
         with open(path, encoding='utf-8') as stream:
-            document = yaml.safe_load(stream)
-    except (OSError, yaml.YAMLError) as error:
+            document = yaml.load(stream, Loader=RosParamsLoader)
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
         raise ParameterError('params_file', str(path), 'a readable ROS 2 parameters YAML file',
                              f'cannot read parameters file {str(path)!r}: {error}') from None
     if not isinstance(document, dict):
@@ -376,7 +396,7 @@ def read_ros_parameters(path, node_name=None):
             if candidate in document and candidate not in sections:
                 sections.append(candidate)
                 break
-    elif not sections and len(document) == 1:
+    if not sections and len(document) == 1:
         sections.append(next(iter(document)))
     flat = {}
     for section in sections:

@@ -187,10 +187,11 @@ class BagRecorder:
         self._tapped_publishers = set()
         self._claimed = set()
         self._tapped_nodes = set()
-        self._writer = self._rb.Writer(
-            self.path, version=BAG_VERSION,
-            storage_plugin=getattr(self._rb.StoragePlugin, STORAGE_IDS[storage]))
         try:
+            # rosbags refuses an existing path already in the constructor
+            self._writer = self._rb.Writer(
+                self.path, version=BAG_VERSION,
+                storage_plugin=getattr(self._rb.StoragePlugin, STORAGE_IDS[storage]))
             self._writer.open()
         except WriterError as exc:
             raise RecordingError(f'cannot create bag {self.path!r}: {exc}') from exc
@@ -638,6 +639,9 @@ def main(argv=None):
     if args.sim_duration is not None and not args.with_sim_node:
         parser.error('--sim-duration needs --with-sim-node')
     output = args.output or default_bag_name()
+    if os.path.lexists(output):
+        # as ros2 bag record: an existing bag or file is never overwritten
+        parser.error(f'--output {output}: exists already; give a new path')
     try:
         recorder = BagRecorder(output, args.storage, custom_data={
             'command': ' '.join(['record'] + argv + ros_args)})

@@ -31,6 +31,7 @@ from piezo_motor_ros import paper
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.experiments import find_stall_torque, measure_step, run
 from piezo_motor_ros.params import default_params, load_params, ParameterError
+from piezo_motor_ros.simulate import SIM_NODE_NAME
 
 #: Radius at which Fig. 14's masses pull on the rotor [m]. The paper hangs them from the shaft
 #: "by a thin wire" without giving the radius; we take the shaft's (diameter 2 mm, section 2).
@@ -43,6 +44,8 @@ STEP_CYCLES = 10
 STEP_SKIP = 2
 
 VOLTAGES = (320.0, 480.0, 640.0)
+#: Highest drive amplitude of the cases (Figs. 8/9, 12 and 15) [V]: max_voltage must allow it.
+HIGHEST_VOLTAGE = 640.0
 DUTIES = (0.0, 0.01, 0.02, 0.98, 0.99, 1.0)
 FIG11_FREQUENCIES = (200.0, 400.0, 500.0, 1000.0)
 FIG12_FREQUENCIES = tuple(1000.0 * k for k in range(1, 11))
@@ -478,6 +481,11 @@ def reproduce(output, params=None, figures=True, stream=None):
 
     """
     params = default_params() if params is None else params
+    if params.max_voltage < HIGHEST_VOLTAGE:
+        raise ParameterError('max_voltage', params.max_voltage, f'>= {HIGHEST_VOLTAGE:g} V',
+                             f'max_voltage = {params.max_voltage:g} V is below the '
+                             f'{HIGHEST_VOLTAGE:g} Vpp the cases drive (Figs. 8/9, 12, 15): '
+                             f'must be >= {HIGHEST_VOLTAGE:g} V')
     os.makedirs(output, exist_ok=True)
     n_tasks = (2 * len(VOLTAGES) + len(DUTIES) + len(FIG11_FREQUENCIES) + 1
                + len(paper.FIG14_LOAD_MASSES_KG) + 11 + 1 + len(FIG12_FREQUENCIES) + 1)
@@ -537,10 +545,16 @@ def main(argv=None):
     parser.add_argument('--no-figures', action='store_true', help='write only the table')
     args = parser.parse_args(argv)
     try:
-        params = load_params(args.params_file) if args.params_file else default_params()
+        params = (load_params(args.params_file, node_name=SIM_NODE_NAME) if args.params_file
+                  else default_params())
     except (OSError, ParameterError, ValueError) as exc:
         parser.exit(2, f'reproduce_paper: error: --params-file {args.params_file}: {exc}\n')
-    reproduce(args.output, params, figures=not args.no_figures)
+    try:
+        reproduce(args.output, params, figures=not args.no_figures)
+    except ParameterError as exc:
+        parser.exit(2, f'reproduce_paper: error: --params-file {args.params_file}: {exc}\n')
+    except OSError as exc:
+        parser.exit(2, f'reproduce_paper: error: --output {args.output}: {exc}\n')
     sys.stdout.write(f'wrote {os.path.join(args.output, TABLE_NAME)}\n')
     return 0
 

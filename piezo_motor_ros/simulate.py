@@ -17,6 +17,7 @@ import argparse
 import csv
 import json
 import math
+import os
 import sys
 import time
 
@@ -28,8 +29,12 @@ from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, INTEGRATORS
 from piezo_motor_ros.params import (default_params, load_params, PARAMETER_SPECS,
                                     ParameterError)
 
-#: Largest number of rows written by ``--output`` (the run is sampled this densely at most).
+#: Evenly spaced samples written by ``--output``; every period start is added to them when
+#: there are no more period starts than this, so a file has at most twice as many rows.
 MAX_OUTPUT_ROWS = 20001
+#: Node whose section of a ``--params-file`` applies on top of ``/**``: ``simulate`` runs
+#: the model that ``sim_node`` would run from the same file.
+SIM_NODE_NAME = 'sim_node'
 
 
 class UsageError(Exception):
@@ -74,7 +79,8 @@ def build_parser():
 
 
 def _params(args):
-    params = load_params(args.params_file) if args.params_file else default_params()
+    params = (load_params(args.params_file, node_name=SIM_NODE_NAME) if args.params_file
+              else default_params())
     changes = {}
     for item in args.param:
         name, sep, text = item.partition('=')
@@ -95,27 +101,39 @@ def _params(args):
 
 
 def _window(args, command):
+    if args.cycles and command.frequency == 0:
+        raise UsageError(f'--cycles = {args.cycles}: a burst needs --frequency > 0 '
+                         '(a DC hold has no period); for a DC hold leave --cycles out and '
+                         'give --duration')
     if args.duration is not None:
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise UsageError(f'--duration = {args.duration!r}: must be a finite time > 0 s')
         return args.duration
     if args.cycles is None or args.cycles == 0:
         raise UsageError('give --duration, or --cycles N > 0 (with --frequency > 0)')
-    if command.frequency == 0:
-        raise UsageError('--cycles alone needs --frequency > 0 (a DC hold has no period); '
-                         'give --duration')
     return args.cycles / command.frequency
 
 
 def _sample_times(duration, command):
     n = MAX_OUTPUT_ROWS
     times = np.linspace(0.0, duration, n)
-    if command.frequency > 0:
-        # also every period start, so that steps per cycle can be read off the output
-        periods = np.arange(0.0, duration, 1.0 / command.frequency)
-        if periods.size <= n:
-            times = np.union1d(times, periods)
+    # also every period start, so that steps per cycle can be read off the output (counted
+    # before they are built: a long run at a high frequency has billions)
+    if command.frequency > 0 and duration * command.frequency <= n:
+        times = np.union1d(times, np.arange(0.0, duration, 1.0 / command.frequency))
     return times
+
+
+def _check_writable(path):
+    """Fail before a long run, not after it, when ``--output`` cannot be written."""
+    existed = os.path.exists(path)
+    try:
+        with open(path, 'a'):
+            pass
+    except OSError as exc:
+        raise UsageError(f'--output {path}: cannot write: {exc.strerror or exc}') from None
+    if not existed:
+        os.remove(path)
 
 
 class _Progress:
@@ -219,13 +237,18 @@ def main(argv=None):
         duration = _window(args, command)
         if not math.isfinite(args.load_torque):
             raise UsageError(f'--load-torque = {args.load_torque!r}: must be finite (N·m)')
+        if args.output:
+            _check_writable(args.output)
     except (UsageError, ParameterError, DriveError, OSError) as exc:
         parser.exit(2, f'simulate: error: {exc}\n')
     run = experiments.run(command, duration, _sample_times(duration, command), params,
                           args.integrator, args.load_torque, progress=_Progress(sys.stderr))
     summary = summarize(run)
     if args.output:
-        write_csv(args.output, run)
+        try:
+            write_csv(args.output, run)
+        except OSError as exc:
+            parser.exit(1, f'simulate: error: --output {args.output}: cannot write: {exc}\n')
         summary['output'] = args.output
     if args.json:
         print(json.dumps(summary))

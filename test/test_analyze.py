@@ -12,6 +12,7 @@ import json
 import math
 import struct
 import time
+import types
 
 from matplotlib import image
 from piezo_motor_ros import analyze
@@ -215,3 +216,19 @@ def test_drive_override_is_validated(tmp_path, capsys):
                       '0', '3'])
     assert info.value.code == 2
     assert '--drive' in capsys.readouterr().err
+
+
+def test_a_report_votes_only_for_a_segment_that_holds_its_window():
+    # sim_node reports the regime of the time since its last report (1 Hz): a report whose
+    # window straddles a change of drive must not give one segment its neighbour's regime
+    def report(t, regime):
+        return (int(t * 1e9), {'sim_node': {'regime': regime}})
+
+    data = types.SimpleNamespace(diagnostics=[report(0.97, 'stick-slip'),
+                                              report(1.97, 'stick-slip'),
+                                              report(2.97, 'slip-slip')])
+    # 0 V until 0.446 s, then the drive: the first report also covers the idle start
+    assert analyze._regime_reported(data, 0, 0.0, 0.446) is None
+    assert analyze._regime_reported(data, 0, 0.446, 3.0) == 'stick-slip'
+    assert analyze._regime_reported(data, 0, 1.97, 3.0) == 'slip-slip'
+    assert analyze._regime_reported(data, 0, 0.0, 3.0) == 'stick-slip'

@@ -192,6 +192,38 @@ def test_load_params_errors(tmp_path):
         load_params(tmp_path / 'missing.yaml')
 
 
+def test_load_params_types_floats_as_the_ros_parser_does(tmp_path):
+    # YAML 1.1 (PyYAML) reads 1e3 and 3e-6 as strings; rcl_yaml_param_parser reads every
+    # plain scalar that strtod takes as a double, and ros2 run accepts such a file
+    lines = [f'    {k}: {v!r}' for k, v in TABLE_2.items()
+             if k not in ('sigma0', 'c_theta', 'k_theta')]
+    text = ('/**:\n  ros__parameters:\n' + '\n'.join(lines)
+            + '\n    sigma0: 1e3\n    c_theta: 2.3e-5\n    k_theta: 3.427E2\n')
+    path = tmp_path / 'floats.yaml'
+    path.write_text(text)
+    p = load_params(path)
+    assert (p.sigma0, p.c_theta, p.k_theta) == (1000.0, 2.3e-5, 342.7)
+    # quoted, it is a string there too
+    path.write_text(text.replace('sigma0: 1e3', 'sigma0: "1e3"'))
+    with pytest.raises(ParameterError, match="'sigma0' = '1e3' has the wrong type str"):
+        load_params(path)
+    path.write_text(text.replace('sigma0: 1e3', 'sigma0: .inf'))
+    with pytest.raises(ParameterError, match="'sigma0' = inf"):
+        load_params(path)
+
+
+def test_load_params_file_that_is_not_text(tmp_path):
+    path = tmp_path / 'binary.yaml'
+    path.write_bytes(b'\xff\xfe\x00')
+    with pytest.raises(ParameterError, match='cannot read parameters file'):
+        load_params(path)
+
+
+def test_node_section_falls_back_to_the_only_section(tmp_path):
+    single = write_params(tmp_path, {'sim': {'ros__parameters': dict(TABLE_2, sigma1=0.5)}})
+    assert load_params(single, node_name='sim_node').sigma1 == 0.5
+
+
 def test_derived_quantities_of_table_2():
     q = derived_quantities(MotorParams())
     assert q.natural_angular_frequency == pytest.approx(math.sqrt(342.7 / 2.5e-9), rel=1e-15)

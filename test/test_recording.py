@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 import piezo_motor_ros
-from piezo_motor_ros.recording import BagRecorder, RecordNode
+from piezo_motor_ros.recording import BagRecorder, RecordingError, RecordNode
 from piezo_motor_ros.sim_node import MAX_BATCHES_PER_CALLBACK, SimNode
 from piezo_motor_ros.vibrometer import decode_chunks
 import pytest
@@ -368,3 +368,14 @@ def test_record_rejects_bad_arguments(tmp_path):
     assert proc.returncode == 2 and '--duration' in proc.stderr
     proc = _run_module(['--output', str(tmp_path / 'y'), '--storage', 'rosbag1'], tmp_path)
     assert proc.returncode == 2 and 'storage' in proc.stderr
+
+
+def test_recorder_refuses_an_existing_path(tmp_path):
+    occupied = tmp_path / 'run1'
+    occupied.mkdir()
+    with pytest.raises(RecordingError, match='cannot create bag'):
+        BagRecorder(str(occupied))
+    proc = _run_module(['--output', str(occupied), '--duration', '0.1'], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert f'--output {occupied}: exists already' in proc.stderr
+    assert 'Traceback' not in proc.stderr

@@ -6,6 +6,7 @@ The whole command runs once per module (it takes seconds; the issue allows "a fe
 
 import json
 import math
+from pathlib import Path
 import re
 import struct
 
@@ -139,3 +140,25 @@ def test_bad_params_file_exits_2(tmp_path, capsys):
         rp.main(['--output', str(tmp_path / 'o'), '--params-file', str(bad)])
     assert info.value.code == 2
     assert 'k_theta' in capsys.readouterr().err
+
+
+def test_max_voltage_below_the_cases_exits_2_before_running(tmp_path, capsys):
+    config = Path(__file__).resolve().parents[1] / 'config' / 'motor.yaml'
+    low = tmp_path / 'low.yaml'
+    low.write_text(config.read_text().replace('max_voltage: 640.0', 'max_voltage: 500.0'))
+    assert 'max_voltage: 500.0' in low.read_text()
+    with pytest.raises(SystemExit) as info:
+        rp.main(['--output', str(tmp_path / 'o'), '--params-file', str(low), '--no-figures'])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert 'max_voltage = 500 V' in err and '>= 640 V' in err
+    assert '[1/' not in err
+
+
+def test_output_that_is_a_file_exits_2(tmp_path, capsys):
+    occupied = tmp_path / 'afile'
+    occupied.write_text('')
+    with pytest.raises(SystemExit) as info:
+        rp.main(['--output', str(occupied), '--no-figures'])
+    assert info.value.code == 2
+    assert f'--output {occupied}' in capsys.readouterr().err

@@ -3,13 +3,15 @@
 import csv
 import json
 import math
+from pathlib import Path
 import subprocess
 import sys
 
+import numpy as np
 from numpy.testing import assert_allclose
 from piezo_motor_ros import experiments, paper
 from piezo_motor_ros.drive import DriveCommand
-from piezo_motor_ros.simulate import main
+from piezo_motor_ros.simulate import _sample_times, main, MAX_OUTPUT_ROWS
 import pytest
 
 JSON_KEYS = {'final_angle_rad', 'final_angle_deg', 'mean_velocity_rad_s', 'stator_peak_rad',
@@ -95,6 +97,10 @@ def test_csv_output(tmp_path, capsys):
      ['--load-torque']),
     (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--params-file',
       '/nonexistent.yaml'], ['nonexistent']),
+    (['--amplitude', '480', '--frequency', '0', '--cycles', '3', '--duration', '0.01'],
+     ['--cycles', '--frequency']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--output',
+      '/nonexistent/dir/run.csv'], ['--output', '/nonexistent/dir/run.csv', 'cannot write']),
 ])
 def test_bad_arguments_exit_2_naming_them(argv, names, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -103,6 +109,46 @@ def test_bad_arguments_exit_2_naming_them(argv, names, capsys):
     err = capsys.readouterr().err
     for name in names:
         assert name in err, err
+
+
+def test_unwritable_output_fails_before_the_run(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--output',
+              str(tmp_path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f'--output {tmp_path}: cannot write' in err
+    # refused before simulating: no progress line, no summary
+    assert '%' not in err and capsys.readouterr().out == ''
+    # the check leaves no file behind
+    target = tmp_path / 'new.csv'
+    run_json(capsys, '--amplitude', '480', '--frequency', '100', '--cycles', '1', '--output',
+             str(target))
+    assert target.stat().st_size > 0
+
+
+def test_params_file_node_section_applies_as_for_sim_node(tmp_path, capsys):
+    config = Path(__file__).resolve().parents[1] / 'config' / 'motor.yaml'
+    path = tmp_path / 'params.yaml'
+    path.write_text(config.read_text()
+                    + '\nsim_node:\n  ros__parameters:\n    k_theta: 1000.0\n')
+    args = ('--amplitude', '480', '--frequency', '200', '--cycles', '2')
+    from_file = run_json(capsys, *args, '--params-file', str(path))
+    from_flag = run_json(capsys, *args, '--param', 'k_theta=1000')
+    default = run_json(capsys, *args)
+    assert from_file['final_angle_rad'] == from_flag['final_angle_rad']
+    assert from_file['final_angle_rad'] != default['final_angle_rad']
+
+
+def test_sample_times_of_a_very_long_run_skip_the_period_starts():
+    command = DriveCommand(480.0, 20000.0, 0.0, 1, 0)
+    times = _sample_times(1e6, command)
+    assert times.size == MAX_OUTPUT_ROWS and times[-1] == 1e6
+    short = _sample_times(0.01, command)
+    assert MAX_OUTPUT_ROWS < short.size <= MAX_OUTPUT_ROWS + 200
+    starts = np.arange(200) / 20000.0
+    gaps = np.abs(short[np.searchsorted(short, starts - 1e-15)] - starts)
+    assert np.all(gaps <= 1e-15)
 
 
 def test_runs_as_a_module():
