@@ -19,6 +19,9 @@ from piezo_motor_ros.params import default_params
 #: Simulated time advanced per call into the model in long runs [s]: bounds memory and lets
 #: progress be reported.
 CHUNK = 0.02
+#: The same for the reference integrator, which runs at ~0.005x real time: 0.02 s of it would
+#: be several seconds without a word of progress.
+REFERENCE_CHUNK = 1e-3
 
 
 @dataclasses.dataclass
@@ -111,10 +114,11 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     stuck = ramp = 0.0
     totals = {}
     wall = 0.0
-    n_chunks = max(1, int(math.ceil(duration / CHUNK - 1e-9)))
+    chunk = REFERENCE_CHUNK if integrator == 'reference' else CHUNK
+    n_chunks = max(1, int(math.ceil(duration / chunk - 1e-9)))
     lo = 0
     for k in range(n_chunks):
-        t_end = duration if k == n_chunks - 1 else (k + 1) * CHUNK
+        t_end = duration if k == n_chunks - 1 else (k + 1) * chunk
         hi = int(np.searchsorted(sample_times, t_end, side='right'))
         start = time.perf_counter()
         traj = model.advance(t_end, sample_times[lo:hi])

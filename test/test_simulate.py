@@ -157,3 +157,11 @@ def test_runs_as_a_module():
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)['final_angle_rad'] > 0
+
+
+def test_reference_runs_report_progress_in_small_chunks():
+    # at ~0.005x real time, one 0.02 s chunk of the reference is seconds without a word
+    calls = []
+    experiments.run(DriveCommand(480.0, 1000.0, 0.0, 1, 0), 0.003, integrator='reference',
+                    progress=calls.append)
+    assert_allclose(calls, [1 / 3, 2 / 3, 1.0], rtol=1e-12)
