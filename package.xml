@@ -23,14 +23,19 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- Recording needs rosbags and mcap, which have no rosdep key: `pip install rosbags mcap`
-       (see README, "ROS route"). -->
+  <!-- Recording needs rosbags (and the tests mcap, mcap-ros2-support), from pip (README, "ROS
+       route"). rosbags has only a pip rosdep key, python3-rosbags-pip: on Ubuntu 24.04 rosdep's
+       pip installer stops at PEP 668 unless PIP_BREAK_SYSTEM_PACKAGES=1, and a pip key keeps
+       a package off the build farm, so it is not declared; record and analyze say what to
+       install when it is missing. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>ament_flake8</test_depend>

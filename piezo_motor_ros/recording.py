@@ -39,9 +39,9 @@ DEFAULT_STORAGE = 'mcap'
 BAG_VERSION = 9
 
 INSTALL_HINT = ('recording and analysis need the `rosbags` library, a pure-Python rosbag2 '
-                'reader/writer that has no rosdep key: pip install rosbags (on the ROS route in '
-                'a venv made with `python3 -m venv --system-site-packages`, or with `pip install '
-                '--user --break-system-packages rosbags`)')
+                'reader/writer: pip install rosbags (on the ROS route, Ubuntu 24.04: '
+                '`pip install --user --break-system-packages rosbags`, for the interpreter '
+                'that runs ros2 run: /usr/bin/python3)')
 
 #: Topics never recorded: the ROS graph's own chatter.
 EXCLUDED_TOPICS = ('/rosout', '/parameter_events')

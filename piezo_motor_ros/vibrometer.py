@@ -318,8 +318,13 @@ class Vibrometer:
         theta : float
             Rotor angle [rad] from which the stream continues.
 
+        Raises
+        ------
+        ValueError
+            If the angle is not a finite number: it would make every later sample NaN.
+
         """
-        self._theta_prev = float(theta)
+        self._theta_prev = _number('theta', theta, '(finite, rad)', lambda v: True)
         self._walk = 0.0
         # the displacement filter restarts settled at the new value: no ringing
         self._zi_d = self._zi_unit * (self._radius * self._theta_prev)

@@ -89,6 +89,40 @@ def test_package_xml_is_valid_format_3_ament_python():
     assert {'rclpy', 'python3-numpy', 'python3-scipy'} <= exec_keys
 
 
+#: rosdep keys of the third-party libraries the package imports at run time; rosbags (record,
+#: analyze) has only a pip key and is installed from pip on purpose (package.xml says why)
+THIRD_PARTY_KEYS = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
+                    'matplotlib': 'python3-matplotlib', 'rosbags': None}
+
+
+def _imported_roots(paths):
+    roots = set()
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(node, ast.Import):
+                roots.update(alias.name.split('.')[0] for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                roots.add(node.module.split('.')[0])
+    return roots
+
+
+def test_every_imported_package_is_an_exec_depend():
+    from catkin_pkg.package import parse_package
+
+    exec_keys = {dep.name for dep in parse_package(str(REPO_ROOT / 'package.xml')).exec_depends}
+    sources = sorted((REPO_ROOT / PACKAGE_NAME).glob('*.py'))
+    sources += sorted((REPO_ROOT / 'launch').glob('*.py'))
+    roots = _imported_roots(sources) - {PACKAGE_NAME} - set(sys.stdlib_module_names)
+    # ROS packages installed here (wheels), plus the launch packages that only a ROS machine has
+    index = Path(sys.prefix) / 'share' / 'ament_index' / 'resource_index' / 'packages'
+    ros_packages = {p.name for p in index.iterdir()} | {'launch', 'launch_ros'}
+    unknown = roots - ros_packages - set(THIRD_PARTY_KEYS)
+    assert not unknown, f'imports with no known rosdep key: {sorted(unknown)}'
+    wanted = (roots & ros_packages) | {THIRD_PARTY_KEYS[r] for r in roots & set(THIRD_PARTY_KEYS)
+                                       if THIRD_PARTY_KEYS[r]}
+    assert wanted <= exec_keys, f'imported but not exec_depend: {sorted(wanted - exec_keys)}'
+
+
 def test_colcon_build_leaves_source_tree_clean(colcon_install):
     assert colcon_install.source_litter == (), (
         'colcon build left build artefacts in the source tree: '

@@ -222,6 +222,8 @@ def test_decode_rejects_foreign_arrays_and_mixed_rates():
     ({'bandwidth': 50e3}, 'bandwidth'),
     ({'bandwidth': 'fast'}, 'bandwidth'),
     ({'seed': -1}, 'seed'),
+    ({'theta0': math.nan}, 'theta'),
+    ({'theta0': 'zero'}, 'theta'),
 ])
 def test_bad_settings_name_field_and_range(kwargs, field):
     with pytest.raises(ValueError, match=field) as info:
@@ -236,3 +238,11 @@ def test_non_finite_angle_is_rejected_and_stream_unchanged():
         vib.process(np.full(times.size, np.nan))
     assert vib.next_index == 0
     assert np.all(np.isfinite(vib.process(np.zeros(times.size)).velocity))
+
+
+def test_rebase_to_a_non_finite_angle_is_refused_and_the_stream_stays_valid():
+    vib = Vibrometer(FS, R, 0.0, BW)
+    with pytest.raises(ValueError, match="'theta' = nan"):
+        vib.rebase(math.nan)
+    times = vib.sample_times(1e-3)
+    assert np.all(np.isfinite(vib.process(np.zeros(times.size)).displacement))
