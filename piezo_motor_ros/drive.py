@@ -15,6 +15,10 @@ for bit).
 Events at a period boundary: the jump that ends a period (d = 0) is emitted by the call that
 reaches the boundary, the jump that starts a period (d = 1) by the first call that goes past
 it. A command set exactly at a boundary therefore takes effect at once.
+
+A sawtooth frequency is 0 (DC hold) or at least :data:`MIN_FREQUENCY`: the period 1/f must be
+a finite time the clock can step through (1/f of a subnormal frequency is inf, and the period
+grid would be NaN).
 """
 
 import dataclasses
@@ -24,6 +28,14 @@ import numbers
 import numpy as np
 
 _EMPTY = np.empty((0, 4), dtype=np.float64)
+
+#: Lowest non-zero drive frequency [Hz]: a period of 1000 s, longer than any run of the tools,
+#: and far from the frequencies whose period overflows to inf.
+MIN_FREQUENCY = 1e-3
+
+#: Largest burst length [periods]: the range of the node's int32 ``drive.cycles`` parameter,
+#: so the topic and the parameter accept the same bursts.
+MAX_CYCLES = 2 ** 31 - 1
 
 
 class DriveError(ValueError):
@@ -73,13 +85,15 @@ class DriveCommand:
     amplitude : float
         Sawtooth peak (or DC level) [V], in [0, max_voltage]; 0 stops the drive (0 V).
     frequency : float
-        Sawtooth frequency [Hz], in [0, max_frequency]; 0 = DC hold at the amplitude.
+        Sawtooth frequency [Hz]: 0 = DC hold at the amplitude, else in
+        [:data:`MIN_FREQUENCY`, max_frequency].
     duty : float
         Fraction of the period taken by the falling edge, in [0, 1] (0 = forward).
     direction : int
         +1, or -1 to mirror each period in time ((d, -1) equals (1 - d, +1)).
     cycles : int
-        Number of periods of the burst, then 0 V; 0 = continuous. Ignored for DC.
+        Number of periods of the burst, then 0 V, in [0, :data:`MAX_CYCLES`]; 0 = continuous.
+        Ignored for DC.
 
     """
 
@@ -116,9 +130,9 @@ class DriveCommand:
         amplitude = _number('amplitude', self.amplitude, amp_allowed)
         if not 0.0 <= amplitude <= max_voltage:
             raise DriveError('amplitude', amplitude, amp_allowed)
-        freq_allowed = f'>= 0 and <= {max_frequency:g} Hz (0 = DC hold)'
+        freq_allowed = f'0 (DC hold) or >= {MIN_FREQUENCY:g} Hz and <= {max_frequency:g} Hz'
         frequency = _number('frequency', self.frequency, freq_allowed)
-        if not 0.0 <= frequency <= max_frequency:
+        if frequency != 0.0 and not MIN_FREQUENCY <= frequency <= max_frequency:
             raise DriveError('frequency', frequency, freq_allowed)
         duty_allowed = '>= 0 and <= 1 (fraction of the period taken by the fall)'
         duty = _number('duty', self.duty, duty_allowed)
@@ -128,9 +142,9 @@ class DriveCommand:
         direction = _number('direction', self.direction, dir_allowed)
         if direction not in (1.0, -1.0):
             raise DriveError('direction', self.direction, dir_allowed)
-        cyc_allowed = 'an integer >= 0 (0 = continuous)'
+        cyc_allowed = f'an integer >= 0 and <= {MAX_CYCLES} (0 = continuous)'
         cycles = _number('cycles', self.cycles, cyc_allowed)
-        if cycles < 0 or cycles != int(cycles):
+        if not 0.0 <= cycles <= MAX_CYCLES or cycles != int(cycles):
             raise DriveError('cycles', self.cycles, cyc_allowed)
         return DriveCommand(amplitude, frequency, duty, int(direction), int(cycles))
 
@@ -151,7 +165,7 @@ class Drive:
     max_voltage : float
         Largest allowed amplitude [V].
     max_frequency : float
-        Largest allowed frequency [Hz].
+        Largest allowed frequency [Hz], >= :data:`MIN_FREQUENCY`.
     t0 : float
         Initial drive clock [s].
 
@@ -164,7 +178,8 @@ class Drive:
     """
 
     def __init__(self, slew_rate=1e4, max_voltage=640.0, max_frequency=20000.0, t0=0.0):
-        self.slew_rate = slew_rate
+        # set directly: the property would re-plan a ramp, and there is no state yet
+        self._slew_rate = self._positive('slew_rate', slew_rate, 'V/s')
         self._active = self._pending = None
         self.max_voltage = max_voltage
         self.max_frequency = max_frequency
@@ -181,12 +196,16 @@ class Drive:
     # ----------------------------------------------------------------- properties
     @property
     def slew_rate(self):
-        """Ramp rate [V/s]; a change applies to ramps started afterwards."""
+        """Ramp rate [V/s]; a change also re-plans a ramp in progress from its present voltage."""
         return self._slew_rate
 
     @slew_rate.setter
     def slew_rate(self, value):
         self._slew_rate = self._positive('slew_rate', value, 'V/s')
+        if self._mode == 'ramp':
+            # the ramp's end time was fixed at the old rate: plan the rest anew from the
+            # voltage at the clock, so the voltage stays continuous (a jump is a slip event)
+            self._ramp_to(self._ramp[3], self._after)
 
     @property
     def max_voltage(self):
@@ -209,7 +228,10 @@ class Drive:
 
     @max_frequency.setter
     def max_frequency(self, value):
-        value = self._positive('max_frequency', value, 'Hz')
+        allowed = f'>= {MIN_FREQUENCY:g} Hz (the lowest sawtooth frequency), finite'
+        value = _number('max_frequency', value, allowed)
+        if value < MIN_FREQUENCY:
+            raise DriveError('max_frequency', value, allowed)
         for cmd in (self._active, self._pending):
             if cmd is not None and cmd.frequency > value:
                 raise DriveError('max_frequency', value,
@@ -287,6 +309,33 @@ class Drive:
         self._burst_start = 0.0
         self._k = 0
         self._period = 0.0
+
+    def snapshot(self):
+        """
+        Capture the whole drive state (clock, voltage, mode, commands, settings).
+
+        Returns
+        -------
+        object
+            An opaque value for :meth:`restore`.
+
+        """
+        # every attribute is an immutable value (floats, str, tuples, frozen commands), so a
+        # shallow copy of the attributes is a full copy of the state
+        return dict(vars(self))
+
+    def restore(self, snapshot):
+        """
+        Return to a state captured by :meth:`snapshot` (e.g. after a failed advance).
+
+        Parameters
+        ----------
+        snapshot : object
+            A value returned by :meth:`snapshot` of this drive.
+
+        """
+        vars(self).clear()
+        vars(self).update(snapshot)
 
     def set_command(self, cmd):
         """

@@ -6,7 +6,6 @@ drive. It owns a :class:`~piezo_motor_ros.drive.Drive` and advances the physics 
 each batch one call into the backend, returning a :class:`Trajectory` of samples.
 """
 
-import copy
 import dataclasses
 import math
 
@@ -114,6 +113,9 @@ class MotorModel:
         self._drive = Drive(slew_rate=slew_rate, max_voltage=self._params.max_voltage,
                             max_frequency=max_frequency)
         self._state = np.zeros(5)
+        # the physics time, kept apart from the drive clock: the two agree after every
+        # advance, and reset() re-aligns the drive to it if they ever do not
+        self._time = self._drive.time
         self._load = 0.0
         self._enabled = True
         self._hint = None
@@ -174,8 +176,8 @@ class MotorModel:
 
     @property
     def time(self):
-        """Time [s] the model has been advanced to."""
-        return self._drive.time
+        """Time [s] the physics (state) has been advanced to."""
+        return self._time
 
     @property
     def state(self):
@@ -241,9 +243,14 @@ class MotorModel:
         self._drive.abort()
 
     def reset(self):
-        """Bring the motor to rest at angle 0 and the drive to idle; time goes on."""
+        """
+        Bring the motor to rest at angle 0 and the drive to idle; time goes on.
+
+        The drive restarts at the model's own time, so a drive clock that has moved away from
+        the physics (e.g. advanced directly through :attr:`drive`) is brought back in line.
+        """
         self._state[:] = 0.0
-        self._drive.reset(self._drive.time)
+        self._drive.reset(self._time)
         self._hint = None
 
     # ---------------------------------------------------------------- stepping
@@ -261,25 +268,50 @@ class MotorModel:
         Returns
         -------
         Trajectory
-            The samples. On an integrator error the model is left unchanged.
+            The samples.
+
+        Raises
+        ------
+        ValueError
+            If ``t_end`` or the sample times are invalid.
+        RuntimeError
+            If the drive clock is not at the model time (the drive was advanced outside the
+            model; :meth:`reset` realigns it).
+        FloatingPointError
+            If the integration produced a non-finite state or sample.
+        Exception
+            Whatever the drive or the backend raises. On any error the model, its drive
+            included, is left exactly as it was.
 
         """
-        t_start = self._drive.time
+        t_start = self._time
         t_end = float(t_end)
         if not math.isfinite(t_end) or t_end < t_start:
             raise ValueError(f't_end = {t_end!r} s must be finite and >= the model time '
                              f'{t_start!r} s')
+        if self._drive.time != t_start:
+            raise RuntimeError(f'the drive clock {self._drive.time!r} s is not at the model '
+                               f'time {t_start!r} s (the drive was advanced outside the '
+                               'model): reset the model')
         times = np.array([t_end] if sample_times is None else sample_times, dtype=np.float64)
-        # the drive clock moves with the segments: keep a copy to roll back on failure
-        drive_before = copy.deepcopy(self._drive)
-        segments = self._drive.segments_until(t_end)
+        # the drive clock moves with the segments, and the drive can fail part-way through
+        # the window: snapshot it first, so that any failure below leaves the whole model as
+        # it was and the next advance starts from a consistent drive and physics
+        drive_before = self._drive.snapshot()
         try:
-            result = self._integrate(segments, times)
+            segments = self._drive.segments_until(t_end)
+            result, hint = self._integrate(segments, times)
+            s = result.samples
+            if not (np.all(np.isfinite(result.state)) and np.all(np.isfinite(s))):
+                # never hand out (or keep) a non-finite state, whatever the backend
+                raise FloatingPointError(f'the integration from {t_start!r} s to {t_end!r} s '
+                                         'produced a non-finite state or sample')
         except Exception:
-            self._drive = drive_before
+            self._drive.restore(drive_before)
             raise
         self._state = result.state
-        s = result.samples
+        self._time = t_end
+        self._hint = hint
         stuck = result.stats.get('stuck_ramp_time', math.nan)
         ramp = result.stats.get('ramp_time', math.nan)
         return Trajectory(times, s[:, COL_VOLTAGE], s[:, COL_THETA_P], s[:, COL_OMEGA_P],
@@ -287,6 +319,7 @@ class MotorModel:
                           s[:, COL_FRICTION], t_start, t_end, stuck, ramp, result.stats)
 
     def _integrate(self, segments, times):
+        """Integrate; return the result and the fast backend's next hint (kept on success)."""
         if segments.shape[0] == 0:
             # nothing to advance: every sample is the present instant
             samples = np.empty((times.size, 7))
@@ -295,11 +328,11 @@ class MotorModel:
             samples[:, COL_FRICTION] = self._hint.get('friction_torque', 0.0) \
                 if self._hint else 0.0
             return IntegrationResult(self._state.copy(), samples,
-                                     {'stuck_ramp_time': 0.0, 'ramp_time': 0.0})
+                                     {'stuck_ramp_time': 0.0, 'ramp_time': 0.0}), self._hint
         if self._integrator == 'fast':
             result = fast.integrate(self._params, self._state, segments, times, self._load,
                                     max_step=self._max_step, torque_step=self._torque_step,
                                     hint=self._hint)
-            self._hint = result.stats
-            return result
-        return reference.integrate(self._params, self._state, segments, times, self._load)
+            return result, result.stats
+        return reference.integrate(self._params, self._state, segments, times,
+                                   self._load), self._hint

@@ -25,9 +25,12 @@ publishers alike, per REP 2003 for sensor-style inputs):
 
 * ``drive`` (``std_msgs/msg/Float64MultiArray``): ``[amplitude_V, frequency_Hz, duty,
   direction(, cycles)]``, the physics core's :class:`~piezo_motor_ros.drive.DriveCommand`:
-  amplitude 0 stops (0 V), frequency 0 holds a DC level, cycles 0 runs continuously. A new
-  command takes effect at the end of the running sawtooth period.
-* ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion.
+  amplitude 0 stops (0 V), frequency 0 holds a DC level, else it is >= 1e-3 Hz
+  (:data:`~piezo_motor_ros.drive.MIN_FREQUENCY`) and <= ``max_frequency``; direction +1 or -1;
+  cycles 0 runs continuously, at most 2147483647 (the range of ``drive.cycles``). A new command
+  takes effect at the end of the running sawtooth period.
+* ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion; in
+  [-1, 1] N·m, the range of the ``load_torque`` parameter.
 
 Published (QoS: reliable, volatile, keep last; depths 200 for ``joint_states``, 100 for
 ``vibrometer``, 10 for ``/diagnostics`` and ``/clock``; the depth and reliability of
@@ -46,8 +49,10 @@ full rate:
   with :func:`piezo_motor_ros.vibrometer.decode_chunks`.
 * ``/diagnostics`` (``diagnostic_msgs/msg/DiagnosticArray``) at 1 Hz of wall time: one status
   named ``<node fully qualified name>: motor`` with achieved real-time factor, lag behind wall
-  time, overruns, rejected commands per kind, integrator errors, the active and last valid
-  drive, drive mode, regime, enabled, load and simulated time.
+  time, overruns, rejected commands per kind, integrator errors, the active, pending and last
+  valid drive (``none`` once the drive has dropped it: reset, disable, end of a burst), what
+  the drive is doing now (``drive_state``, e.g. ``the drive stays idle (0 V)``), drive mode,
+  regime, enabled, load and simulated time.
 * ``/clock`` (``rosgraph_msgs/msg/Clock``) only in ``time_mode: sim``, once per batch.
 
 Services: ``~/reset`` (``std_srvs/srv/Trigger``: motor at rest at angle 0, drive idle, time goes
@@ -67,10 +72,11 @@ start-up drive; change it on the ``drive`` topic), ``vibrometer.sample_rate``, `
 ``.bandwidth``, ``.seed`` and ``integrator.batch_rate``. Changeable: ``publish_rate``,
 ``real_time_factor``, ``dc_slew_rate``, ``vibrometer.noise_density``, ``integrator.max_step``,
 ``integrator.torque_step`` and the model. Floating-point parameters also accept integer values
-(``ros2 param set ... publish_rate 1000`` works). A set of changes is checked in the pre-set
-hook (counted and logged on rejection), checked again in ``add_on_set_parameters_callback``
-and applied in ``add_post_set_parameters_callback`` between two simulation batches, so it is
-atomic.
+(``ros2 param set ... publish_rate 1000`` works). A new ``dc_slew_rate`` also applies to a
+ramp in progress: the rest of it is re-planned from the present voltage (no jump). A set of
+changes is checked in the pre-set hook (counted and logged on rejection), checked again in
+``add_on_set_parameters_callback`` and applied in ``add_post_set_parameters_callback`` between
+two simulation batches, so it is atomic.
 
 Time
 ----
@@ -90,12 +96,15 @@ commands from topics apply at the next batch boundary.
 
 Bad input
 ---------
-A malformed drive (wrong length, non-finite, out of range), a non-finite load torque or a
-rejected parameter set is logged as a warning naming the field, the value and the allowed range,
-counted in diagnostics, and ignored: the motor keeps its last valid command. If the integrator
-raises, the model is left unchanged; the error is logged and counted, the drive is stopped
-(ramp to 0 V), and after three failures in a row the motor is reset to rest. No non-finite value
-is ever published.
+A malformed drive (wrong length, non-finite, out of range), a load torque that is non-finite or
+outside [-1, 1] N·m, or a rejected parameter set is logged as a warning naming the field, the
+value and the allowed range, counted in diagnostics, and ignored: the drive carries on as it
+was, and the warning says what it is doing (e.g. ``keeps running 480 V, 100 Hz, ...`` or
+``stays idle (0 V)`` after a reset, a disable or the end of a burst); the load stays the last
+valid one. If the integrator (or the drive) raises, the model, its drive included, is left
+unchanged; the error is logged and counted, the drive is stopped (ramp to 0 V), and after three
+failures in a row the motor is reset to rest. ``~/reset`` also realigns the drive with the
+physics time, so it recovers from any such state. No non-finite value is ever published.
 
 """
 
@@ -108,7 +117,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from piezo_motor_ros import fast, regime
-from piezo_motor_ros.drive import DriveCommand, DriveError
+from piezo_motor_ros.drive import DriveCommand, DriveError, MAX_CYCLES, MIN_FREQUENCY
 from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MotorModel
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
@@ -152,7 +161,9 @@ class NodeParameter:
     Schema of one node parameter.
 
     ``default`` fixes the type (str, float, int); floats accept ints. ``minimum`` and
-    ``maximum`` are inclusive unless ``min_exclusive``; ``choices`` restricts strings.
+    ``maximum`` are inclusive unless ``min_exclusive``; ``choices`` restricts strings, or
+    integers to the two ends of their range (the ROS descriptor then steps from one to the
+    other, so it admits exactly the choices).
     """
 
     name: str
@@ -165,6 +176,12 @@ class NodeParameter:
     min_exclusive: bool = False
     choices: tuple = None
 
+    def __post_init__(self):
+        """Check that integer choices are the ends of the range (see the class notes)."""
+        if (self.choices and isinstance(self.default, int)
+                and set(self.choices) != {self.minimum, self.maximum}):
+            raise ValueError(f'{self.name}: integer choices must be the range ends')
+
     def allowed(self):
         """
         Describe the allowed values.
@@ -175,14 +192,18 @@ class NodeParameter:
             For example ``'> 0 and <= 10000 Hz'``.
 
         """
+        if self.choices and isinstance(self.default, int):
+            return ' or '.join(f'{c:+d}' for c in self.choices)
         if self.choices:
             return 'one of ' + ', '.join(repr(c) for c in self.choices)
         if isinstance(self.default, str):
             return 'a non-empty string'
         low = '>' if self.min_exclusive else '>='
         kind = 'an integer ' if isinstance(self.default, int) else ''
+        # integers in full: 2147483647, not 2.14748e+09
+        fmt = 'd' if kind else 'g'
         unit = f' {self.unit}' if self.unit and self.unit != '1' else ''
-        return f'{kind}{low} {self.minimum:g} and <= {self.maximum:g}{unit}'
+        return f'{kind}{low} {self.minimum:{fmt}} and <= {self.maximum:{fmt}}{unit}'
 
     def check(self, value):
         """
@@ -220,6 +241,8 @@ class NodeParameter:
         low_ok = value > self.minimum if self.min_exclusive else value >= self.minimum
         if not (math.isfinite(value) and low_ok and value <= self.maximum):
             raise ParameterError(self.name, value, self.allowed())
+        if self.choices and value not in self.choices:
+            raise ParameterError(self.name, value, self.allowed())
         return value
 
 
@@ -237,20 +260,21 @@ NODE_PARAMETERS = {p.name: p for p in (
        '/clock and run at real_time_factor', read_only=True, choices=('wall', 'sim')),
     _p('real_time_factor', 1.0, '1', 'simulated seconds per wall second in time_mode sim '
        '(0 = as fast as possible); ignored in wall mode', 0.0, 1000.0),
-    _p('max_frequency', DEFAULT_MAX_FREQUENCY, 'Hz', 'largest accepted drive frequency', 0.0,
-       1e5, read_only=True, min_exclusive=True),
+    _p('max_frequency', DEFAULT_MAX_FREQUENCY, 'Hz', 'largest accepted drive frequency',
+       MIN_FREQUENCY, 1e5, read_only=True),
     _p('dc_slew_rate', DEFAULT_SLEW_RATE, 'V/s', 'voltage ramp rate for DC moves and stops',
        0.0, 1e9, min_exclusive=True),
     _p('load_torque', 0.0, 'N·m', 'load on the rotor at start-up, + opposes forward motion '
        '(change it at run time on the load_torque topic)', -1.0, 1.0, read_only=True),
     _p('drive.amplitude', 0.0, 'V', 'start-up drive amplitude (<= max_voltage; 0 = idle)',
        0.0, 1e4, read_only=True),
-    _p('drive.frequency', 0.0, 'Hz', 'start-up drive frequency (0 = DC hold)', 0.0, 1e5,
-       read_only=True),
+    _p('drive.frequency', 0.0, 'Hz', 'start-up drive frequency: 0 = DC hold, else >= '
+       f'{MIN_FREQUENCY:g} Hz and <= max_frequency', 0.0, 1e5, read_only=True),
     _p('drive.duty', 0.0, '1', 'start-up fraction of the period taken by the fall', 0.0, 1.0,
        read_only=True),
-    _p('drive.direction', 1, '', 'start-up direction, +1 or -1', -1, 1, read_only=True),
-    _p('drive.cycles', 0, 'count', 'start-up burst length, 0 = continuous', 0, _INT32_MAX,
+    _p('drive.direction', 1, '', 'start-up direction, +1 or -1', -1, 1, read_only=True,
+       choices=(1, -1)),
+    _p('drive.cycles', 0, 'count', 'start-up burst length, 0 = continuous', 0, MAX_CYCLES,
        read_only=True),
     _p('vibrometer.sample_rate', 100000.0, 'Hz', 'vibrometer sample rate', 0.0, 1e7,
        read_only=True, min_exclusive=True),
@@ -296,8 +320,11 @@ def _descriptor(name):
         descriptor.type = ParameterType.PARAMETER_STRING
     elif isinstance(spec.default, int):
         descriptor.type = ParameterType.PARAMETER_INTEGER
+        # integer choices are the two ends of the range: a step from one to the other makes
+        # ROS admit exactly them (a direction of 0 fails the descriptor, as it fails the drive)
+        step = int(spec.maximum - spec.minimum) if spec.choices else 1
         descriptor.integer_range = [IntegerRange(from_value=int(spec.minimum),
-                                                 to_value=int(spec.maximum), step=1)]
+                                                 to_value=int(spec.maximum), step=step)]
     else:
         # float parameters also take integer values (`ros2 param set ... 1000`)
         descriptor.type = ParameterType.PARAMETER_DOUBLE
@@ -331,6 +358,40 @@ def describe_command(cmd):
     length = 'continuous' if cmd.cycles == 0 else f'burst of {cmd.cycles} cycles'
     return (f'{cmd.amplitude:g} V, {cmd.frequency:g} Hz, duty {cmd.duty:g}, '
             f'direction {cmd.direction:+d}, {length}')
+
+
+def describe_drive(drive):
+    """
+    Say what the drive is doing now, for logs and diagnostics.
+
+    Parameters
+    ----------
+    drive : piezo_motor_ros.drive.Drive
+        The drive.
+
+    Returns
+    -------
+    str
+        For example ``'the drive stays idle (0 V)'`` or ``'the drive keeps running 480 V,
+        100 Hz, duty 0, direction +1, continuous'``.
+
+    """
+    active, mode = drive.active, drive.mode
+    if mode == 'idle':
+        text = 'the drive stays idle (0 V)'
+    elif mode == 'dc':
+        text = f'the drive keeps holding {drive.voltage_at_clock:g} V (DC)'
+    elif mode == 'sawtooth':
+        text = f'the drive keeps running {describe_command(active)}'
+    elif active is None or active.amplitude == 0.0:
+        text = 'the drive keeps ramping to 0 V, then stays idle'
+    elif active.frequency == 0.0:
+        text = f'the drive keeps ramping to a DC hold at {active.amplitude:g} V'
+    else:
+        text = f'the drive keeps ramping to 0 V, then runs {describe_command(active)}'
+    if drive.pending is not None:
+        text += f', then {describe_command(drive.pending)} from the end of the running period'
+    return text
 
 
 def _grid_until(t0, rate, first, t_end):
@@ -458,7 +519,7 @@ class SimNode(Node):
             f'simulating joint {self._joint!r} in time_mode {cfg["time_mode"]!r}, '
             f'batches of {self._batch * 1e3:g} ms, joint_states at {cfg["publish_rate"]:g} Hz, '
             f'vibrometer at {self._vib.sample_rate:g} Hz; start-up drive: '
-            f'{describe_command(self._last_command)}')
+            f'{describe_command(self.last_command)}')
 
     # ================================================================ public state
     @property
@@ -473,8 +534,17 @@ class SimNode(Node):
 
     @property
     def last_command(self):
-        """Return the last valid drive command (received or given at start-up), or None."""
-        return self._last_command
+        """
+        Return the last valid drive command while it is in effect, else None.
+
+        The command (received or given at start-up) is in effect while it is the drive's
+        active or pending one; once the drive has dropped it (``~/reset``, ``~/enable`` false,
+        the end of a burst, the end of a stop, a stop after an integrator error) this is None.
+        """
+        cmd, drive = self._last_command, self._model.drive
+        if cmd is not None and cmd in (drive.active, drive.pending):
+            return cmd
+        return None
 
     # ================================================================ pacing
     def _make_timer(self):
@@ -568,6 +638,8 @@ class SimNode(Node):
         times = np.concatenate((vib_t, js_t))
         order = np.argsort(times, kind='stable')
         try:
+            # MotorModel.advance leaves the model (drive included) as it was on any error, and
+            # raises rather than return a non-finite sample: nothing non-finite is published
             traj = model.advance(t_end, times[order])
         except Exception as error:  # noqa: B902 -- any integrator failure leaves the model as is
             self._integrator_failed(error)
@@ -575,11 +647,6 @@ class SimNode(Node):
         columns = np.empty((6, times.size))
         columns[:, order] = (traj.theta_rotor, traj.omega_rotor, traj.friction_torque,
                              traj.theta_stator, traj.omega_stator, traj.voltage)
-        if not np.all(np.isfinite(columns)) or not np.all(np.isfinite(model.state)):
-            # cannot happen with a finite state; never publish it if it does
-            self._integrator_failed(FloatingPointError('non-finite samples'))
-            self._reset_motor()
-            return False
         self._failures_in_row = 0
         self._counts['batches'] += 1
         if math.isfinite(traj.ramp_time):
@@ -633,7 +700,9 @@ class SimNode(Node):
             keeping = f'the load torque stays {self._model.load_torque:g} N·m'
         else:
             what = 'drive command'
-            keeping = f'keeping the last valid command ({describe_command(self._last_command)})'
+            # what the drive does now, not the last command: that may have been dropped since
+            # (reset, disable, end of a burst)
+            keeping = describe_drive(self._model.drive)
         self.get_logger().warn(f'rejected {what}: {field} = {value!r}, allowed: {allowed}; '
                                f'{keeping}')
 
@@ -657,7 +726,9 @@ class SimNode(Node):
 
     def _on_load_torque(self, msg):
         try:
-            self._model.load_torque = msg.data
+            # the topic takes the range of the start-up parameter: outside it the rotor runs
+            # away (and near the float limit every batch fails)
+            self._model.load_torque = NODE_PARAMETERS['load_torque'].check(msg.data)
         except ParameterError as error:
             self._reject('load_torque_rejected', error.name, error.value, error.allowed)
             return
@@ -665,6 +736,8 @@ class SimNode(Node):
 
     def _on_reset(self, request, response):
         self._reset_motor()
+        # a fresh start: the next failure is the first of a new series
+        self._failures_in_row = 0
         response.success = True
         response.message = (f'motor at rest at 0 rad, drive idle, at t = '
                             f'{self._model.time:.6f} s')
@@ -821,7 +894,8 @@ class SimNode(Node):
             'accepted_parameters': self._counts['parameters_accepted'],
             'active_drive': describe_command(drive.active),
             'pending_drive': describe_command(drive.pending),
-            'last_valid_drive': describe_command(self._last_command),
+            'last_valid_drive': describe_command(self.last_command),
+            'drive_state': describe_drive(drive),
             'drive_mode': drive.mode,
             'cycles_completed': drive.cycles_completed,
             'voltage_V': f'{drive.voltage_at_clock:.6g}',

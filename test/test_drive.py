@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 from numpy.testing import assert_array_equal
-from piezo_motor_ros.drive import Drive, DriveCommand, DriveError
+from piezo_motor_ros.drive import Drive, DriveCommand, DriveError, MAX_CYCLES, MIN_FREQUENCY
 import pytest
 
 A = 480.0
@@ -288,7 +288,8 @@ def test_clock_rules():
     ('duty', -0.01), ('duty', 1.01), ('duty', math.nan),
     ('direction', 0), ('direction', 2), ('direction', math.nan),
     ('cycles', -1), ('cycles', 2.5), ('cycles', math.inf), ('amplitude', '480'),
-    ('cycles', True),
+    ('cycles', True), ('frequency', 5e-324), ('frequency', 1e-310), ('frequency', 1e-4),
+    ('cycles', MAX_CYCLES + 1), ('cycles', 1e300),
 ])
 def test_bad_commands_raise_naming_field_value_and_range(field, value):
     drive = Drive()
@@ -331,3 +332,91 @@ def test_drive_settings_are_validated():
     assert drive.max_voltage == 500.0
     drive.slew_rate = 5e3
     assert drive.slew_rate == 5e3
+
+
+@pytest.mark.parametrize('frequency', [5e-324, 1e-310, 1e-300, 0.999 * MIN_FREQUENCY])
+def test_frequency_between_dc_and_the_minimum_is_rejected(frequency):
+    # 1/f of these is inf or huge: the period grid would be NaN and the drive would fail
+    # part-way through a window
+    drive = Drive()
+    with pytest.raises(DriveError) as info:
+        drive.set_command(DriveCommand(A, frequency))
+    error = info.value
+    assert (error.field, error.value) == ('frequency', frequency)
+    assert error.allowed == '0 (DC hold) or >= 0.001 Hz and <= 20000 Hz'
+    assert error.allowed in str(error) and repr(frequency) in str(error)
+    assert drive.mode == 'idle' and drive.active is None
+
+
+def test_lowest_frequency_and_longest_burst_run():
+    drive = Drive()
+    drive.set_command(DriveCommand(A, MIN_FREQUENCY, 0.0, 1, MAX_CYCLES))
+    seg = drive.segments_until(1.0)
+    check_contiguous(seg)
+    assert np.all(np.isfinite(seg))
+    # the first second of the 1000 s rise
+    assert_array_equal(seg, [[0.0, 1.0, 0.0, A * 1e-3]])
+    assert drive.next_period_start == 1.0 / MIN_FREQUENCY
+    # 0 is still the DC hold
+    drive.set_command(DriveCommand(A, 0.0))
+    assert drive.pending == DriveCommand(A, 0.0)
+
+
+def test_max_frequency_below_the_lowest_frequency_is_rejected():
+    with pytest.raises(DriveError) as info:
+        Drive(max_frequency=1e-4)
+    assert info.value.field == 'max_frequency' and '0.001' in info.value.allowed
+    assert Drive(max_frequency=MIN_FREQUENCY).max_frequency == MIN_FREQUENCY
+
+
+def test_new_slew_rate_replans_the_ramp_in_progress():
+    drive = Drive(slew_rate=1000.0)
+    drive.set_command(DriveCommand(600.0, 0.0))
+    seg = drive.segments_until(0.1)
+    np.testing.assert_allclose(seg, [[0.0, 0.1, 0.0, 100.0]], rtol=1e-14)
+    drive.slew_rate = 1e6
+    # from the present voltage (no jump) to the target at the new rate
+    assert drive.voltage_at_clock == pytest.approx(100.0, rel=1e-14)
+    seg = drive.segments_until(0.2)
+    end = 0.1 + 500.0 / 1e6
+    np.testing.assert_allclose(seg, [[0.1, end, 100.0, 600.0], [end, 0.2, 600.0, 600.0]],
+                               rtol=1e-13)
+    check_contiguous(seg)
+    assert drive.mode == 'dc' and drive.voltage_at_clock == 600.0
+    # a slower rate during the ramp to 0 V before a sawtooth stretches that ramp as well
+    drive.set_command(DriveCommand(A, F, 0.0))
+    drive.segments_until(0.2001)
+    v = drive.voltage_at_clock
+    assert v == pytest.approx(500.0)
+    drive.slew_rate = 1e4
+    seg = drive.segments_until(0.3)
+    down = 0.2001 + v / 1e4
+    assert seg[0, 1] == pytest.approx(down, rel=1e-12) and seg[0, 2:].tolist() == [v, 0.0]
+    check_contiguous(seg)
+    assert drive.mode == 'sawtooth' and drive.period_start > down
+
+
+def test_slew_rate_change_at_ramp_start_and_outside_a_ramp():
+    drive = Drive(slew_rate=1000.0)
+    drive.set_command(DriveCommand(100.0, 0.0))
+    assert drive.mode == 'ramp'
+    drive.slew_rate = 2000.0  # still at 0 V: the whole ramp at the new rate
+    assert_array_equal(drive.segments_until(0.05), [[0.0, 0.05, 0.0, 100.0]])
+    assert drive.mode == 'dc'
+    drive.slew_rate = 1.0  # not ramping: nothing to re-plan
+    assert drive.mode == 'dc' and drive.voltage_at_clock == 100.0
+
+
+def test_snapshot_and_restore_return_to_the_captured_state():
+    drive = Drive()
+    drive.set_command(DriveCommand(A, F, 0.3, 1, 5))
+    drive.segments_until(1.5 * T)
+    drive.set_command(DriveCommand(100.0, 0.0))
+    snap = drive.snapshot()
+    before = (drive.time, drive.voltage_at_clock, drive.mode, drive.active, drive.pending,
+              drive.cycles_completed, drive.period_start)
+    first = drive.segments_until(9 * T)
+    drive.restore(snap)
+    assert (drive.time, drive.voltage_at_clock, drive.mode, drive.active, drive.pending,
+            drive.cycles_completed, drive.period_start) == before
+    assert_array_equal(drive.segments_until(9 * T), first)

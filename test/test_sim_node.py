@@ -20,7 +20,9 @@ from piezo_motor_ros.params import load_params, MotorParams, read_ros_parameters
 from piezo_motor_ros.sim_node import SimNode
 from piezo_motor_ros.vibrometer import decode_chunks
 import pytest
+from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_helpers import best_effort_qos, Graph, overrides, Recorder, reliable_qos
@@ -173,6 +175,247 @@ def test_enable_and_reset_services(graph):
     assert response.success
     # at rest at 0 (the model ran on for a few batches while the response came back)
     assert abs(node.model.state[2]) < 1e-12 and node.model.drive.mode == 'idle'
+
+
+def _warnings(logs, start):
+    """Texts of the sim node's /rosout messages that start with ``start``."""
+    return [m.msg for m in list(logs.msgs) if m.name == 'sim_node' and m.msg.startswith(start)]
+
+
+def _stamps(states):
+    return np.array([_ns(m) for m in list(states.msgs)])
+
+
+def _inject_infinite_period(model):
+    """
+    Put the drive in a state that validation no longer lets in: 480 V at 1e-310 Hz.
+
+    From a DC hold the drive first ramps to 0 V, then its period 1/f is inf and the period grid
+    NaN, so it raises part-way through the next window, after moving its clock over the ramp.
+    """
+    model.drive._start(DriveCommand(480.0, 1e-310, 0.0, 1, 0))
+
+
+@pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')
+def test_model_advance_is_all_or_nothing_and_reset_realigns_the_drive():
+    model = MotorModel(MotorParams())
+    model.command(DriveCommand(50.0, 0.0))
+    model.advance(0.1)
+    _inject_infinite_period(model)
+    drive = model.drive
+
+    def snapshot():
+        return (model.time, model.state.tolist(), drive.time, drive.mode,
+                drive.voltage_at_clock, drive.active)
+
+    before = snapshot()
+    with pytest.raises(Exception):  # noqa: B017 -- whatever the drive raises, nothing changes
+        model.advance(0.11, np.linspace(0.1, 0.11, 11))
+    assert snapshot() == before and drive.time == 0.1
+    model.stop()  # what the node does on a failure: from the restored 50 V, ramp to 0 V
+    traj = model.advance(0.2, np.linspace(0.1, 0.2, 101))
+    assert np.all(np.isfinite(traj.voltage)) and traj.voltage[0] == 50.0
+    assert (model.time, drive.time, drive.mode) == (0.2, 0.2, 'idle')
+    # a drive advanced outside the model: refused, and reset() brings it back to the model time
+    drive.segments_until(0.25)
+    with pytest.raises(RuntimeError, match='not at the model time'):
+        model.advance(0.3)
+    assert model.time == 0.2
+    model.reset()
+    assert drive.time == 0.2 and drive.mode == 'idle'
+    traj = model.advance(0.3, [0.2, 0.3])
+    assert model.time == 0.3 and np.all(np.abs(traj.theta_rotor) < 1e-12)  # at rest
+
+
+def test_drive_without_a_finite_period_or_an_int32_burst_is_rejected(graph):
+    probe = _probe(graph)
+    logs = Recorder(probe, Log, '/rosout')
+    states = Recorder(probe, JointState, '/joint_states')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    node = _sim_node(graph, **SIM, **LIGHT_VIB, drive__amplitude=50.0)  # DC hold at 50 V
+    _wait_matched(node._js_pub)
+    assert graph.wait_for_subscribers(drive)
+    assert graph.spin_until(lambda: node.model.time >= 0.1)
+    frequency = ', allowed: 0 (DC hold) or >= 0.001 Hz and <= 20000 Hz; '
+    cycles = ', allowed: an integer >= 0 and <= 2147483647 (0 = continuous); '
+    for data, expected in (([480.0, 1e-310, 0.0, 1.0], 'frequency = 1e-310' + frequency),
+                           ([480.0, 5e-324, 0.0, 1.0], 'frequency = 5e-324' + frequency),
+                           ([480.0, 100.0, 0.0, 1.0, 2.0 ** 31],
+                            'cycles = 2147483648.0' + cycles)):
+        count = node.counts['drive_rejected']
+        drive.publish(Float64MultiArray(data=data))
+        assert graph.spin_until(lambda: node.counts['drive_rejected'] == count + 1, 10.0), data
+        assert graph.spin_until(lambda: len(_warnings(logs, 'rejected drive')) == count + 1)
+        assert _warnings(logs, 'rejected drive')[-1] == (
+            f'rejected drive command: {expected}the drive keeps holding 50 V (DC)')
+    assert node.counts['drive_accepted'] == 0
+    t = node.model.time
+    assert graph.spin_until(lambda: _latest_ns(states) >= (t + 0.2) * 1e9, 30.0)
+    assert node.counts['integrator_errors'] == 0
+    assert (node.model.drive.mode, node.model.drive.voltage_at_clock) == ('dc', 50.0)
+    np.testing.assert_array_equal(np.diff(_stamps(states)), 2_000_000)
+    # the longest burst the drive.cycles parameter allows is fine on the topic too
+    drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0, 2.0 ** 31 - 1]))
+    assert graph.spin_until(lambda: node.counts['drive_accepted'] == 1, 10.0)
+    assert node.last_command.cycles == 2 ** 31 - 1
+
+
+@pytest.mark.filterwarnings('ignore:invalid value:RuntimeWarning')
+def test_a_drive_failing_mid_batch_leaves_the_model_consistent_and_reset_recovers(graph):
+    probe = _probe(graph)
+    logs = Recorder(probe, Log, '/rosout')
+    states = Recorder(probe, JointState, '/joint_states')
+    chunks = Recorder(probe, Float64MultiArray, '/vibrometer')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    reset = probe.create_client(Trigger, '/sim_node/reset')
+    node = _sim_node(graph, **SIM, **LIGHT_VIB, drive__amplitude=50.0)
+    model = node.model
+    _wait_matched(node._js_pub)
+    assert graph.wait_for_subscribers(drive)
+    assert graph.spin_until(lambda: model.time >= 0.1)
+    _inject_infinite_period(model)
+    t_fail = model.time
+    # one failure: the drive is restored, stopped from 50 V, and the next batches run
+    assert graph.spin_until(lambda: model.time >= t_fail + 0.2, 30.0)
+    assert node.counts['integrator_errors'] == 1
+    assert model.drive.time == model.time and model.drive.mode == 'idle'
+    assert graph.spin_until(lambda: _warnings(logs, 'integrator failed'))
+    assert 'the model is unchanged, drive stopped' in _warnings(logs, 'integrator failed')[0]
+    drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0]))
+    assert graph.spin_until(lambda: node.counts['drive_accepted'] == 1, 10.0)
+    assert graph.spin_until(lambda: model.state[2] > 0.005, 30.0)
+    # the drive clock moved away from the physics outside the model: ~/reset realigns them
+    model.drive.segments_until(model.time + 0.05)
+    errors = node.counts['integrator_errors']
+    assert graph.spin_until(lambda: node.counts['integrator_errors'] > errors, 10.0)
+    assert graph.call(reset, Trigger.Request()).success
+    t_reset, errors = model.time, node.counts['integrator_errors']
+    assert graph.spin_until(lambda: _latest_ns(states) >= (t_reset + 0.1) * 1e9, 30.0)
+    assert node.counts['integrator_errors'] == errors
+    assert model.drive.time == model.time and abs(model.state[2]) < 1e-9
+    # not one sample lost or stamped for a time that was not simulated
+    stamps = _stamps(states)
+    assert stamps[0] == 0
+    np.testing.assert_array_equal(np.diff(stamps), 2_000_000)
+    graph.spin_for(0.1)
+    series = decode_chunks(list(chunks.msgs))
+    assert series.gaps.shape == (0, 2) and series.duplicates == 0
+    assert series.index[0] == 0
+
+
+def test_load_torque_topic_takes_only_the_parameter_range(graph):
+    probe = _probe(graph)
+    logs = Recorder(probe, Log, '/rosout')
+    load = probe.create_publisher(Float64, '/load_torque', reliable_qos(10))
+    node = _sim_node(graph, **SIM, **FORWARD, **LIGHT_VIB)
+    assert graph.wait_for_subscribers(load)
+    load.publish(Float64(data=1e-5))
+    assert graph.spin_until(lambda: node.counts['load_torque_accepted'] == 1, 10.0)
+    for n, value in enumerate((2.0, -1.5, 1e300, 1e308, -math.inf, math.nan), start=1):
+        load.publish(Float64(data=value))
+        assert graph.spin_until(lambda: node.counts['load_torque_rejected'] == n, 10.0), value
+        assert graph.spin_until(lambda: len(_warnings(logs, 'rejected load')) == n)
+        assert _warnings(logs, 'rejected load')[-1] == (
+            f'rejected load torque: load_torque = {value!r}, allowed: >= -1 and <= 1 N·m; '
+            'the load torque stays 1e-05 N·m')
+        assert node.model.load_torque == 1e-5
+    assert node.counts['load_torque_accepted'] == 1
+    t = node.model.time
+    assert graph.spin_until(lambda: node.model.time >= t + 0.5, 30.0)
+    assert node.counts['integrator_errors'] == 0
+    # the last valid load slows the joint, no more (the rejected ones would run it away)
+    assert 0.0 < node.model.state[2] < _reference_angle(t_end=node.model.time)
+
+
+def test_new_dc_slew_rate_applies_to_the_ramp_in_progress(graph):
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    node = _sim_node(graph, **SIM, **LIGHT_VIB, publish_rate=1000.0, dc_slew_rate=1000.0)
+    _wait_matched(node._js_pub)
+    assert graph.wait_for_subscribers(drive)
+    drive.publish(Float64MultiArray(data=[600.0, 0.0, 0.0, 1.0]))  # 0.6 s at 1000 V/s
+    assert graph.spin_until(lambda: node.counts['drive_accepted'] == 1, 10.0)
+    t_command = node.model.time
+    assert graph.spin_until(lambda: node.model.time >= t_command + 0.1)
+    t_change, v_change = node.model.time, node.model.drive.voltage_at_clock
+    assert node.model.drive.mode == 'ramp' and 50.0 < v_change < 550.0
+    assert node.set_parameters([Parameter('dc_slew_rate', value=1e6)])[0].successful
+    assert node.model.drive.voltage_at_clock == v_change
+    k = round(t_change * 1000)  # the 1 ms joint-state grid meets the 10 ms batch grid here
+    assert graph.spin_until(lambda: _latest_ns(states) >= (k + 2) * 1_000_000, 30.0)
+    delta = node.model.params.delta
+
+    def volts(j):
+        return _joint_at(states, j * 1_000_000).effort[1] / delta
+
+    # continuous at the change, at 600 V (500 V / 1e6 V/s < 1 ms) one sample later
+    assert volts(k) == pytest.approx(v_change, rel=1e-9)
+    assert volts(k + 1) == pytest.approx(600.0, rel=1e-12)
+    assert node.model.drive.mode == 'dc'
+
+
+def test_rejection_warnings_and_diagnostics_tell_what_the_drive_does_now(graph):
+    probe = _probe(graph)
+    logs = Recorder(probe, Log, '/rosout')
+    diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    reset = probe.create_client(Trigger, '/sim_node/reset')
+    enable = probe.create_client(SetBool, '/sim_node/enable')
+    node = _sim_node(graph, **SIM, **FORWARD, **LIGHT_VIB)
+    assert graph.wait_for_subscribers(drive)
+
+    def command(data, key='drive_accepted'):
+        count = node.counts[key]
+        drive.publish(Float64MultiArray(data=data))
+        assert graph.spin_until(lambda: node.counts[key] == count + 1, 10.0), data
+
+    def rejection(data=(480.0, 100.0, 2.0, 1.0), key='drive_rejected'):  # duty 2
+        count = len(_warnings(logs, 'rejected drive'))
+        command(list(data), key)
+        assert graph.spin_until(lambda: len(_warnings(logs, 'rejected drive')) > count)
+        return _warnings(logs, 'rejected drive')[-1]
+
+    def diagnosed():
+        count = len(diagnostics.msgs)
+        assert graph.spin_until(lambda: len(diagnostics.msgs) > count, 5.0)
+        values = _diagnostics(diagnostics, '/sim_node')
+        return values['last_valid_drive'], values['drive_state']
+
+    forward = '480 V, 100 Hz, duty 0, direction +1, continuous'
+    idle = 'the drive stays idle (0 V)'
+    assert rejection().endswith('; the drive keeps running ' + forward)
+    assert diagnosed() == (forward, 'the drive keeps running ' + forward)
+    assert graph.call(reset, Trigger.Request()).success
+    assert rejection().endswith('; ' + idle)
+    assert node.last_command is None and diagnosed() == ('none', idle)
+    # the end of a burst
+    command([480.0, 100.0, 0.0, -1.0, 3.0])
+    assert graph.spin_until(lambda: node.model.drive.mode == 'idle', 10.0)
+    assert node.model.drive.cycles_completed == 3
+    assert rejection().endswith('; ' + idle) and node.last_command is None
+    # a DC hold, then the output switched off
+    command([100.0, 0.0, 0.0, 1.0])
+    assert graph.spin_until(lambda: node.model.drive.mode == 'dc', 10.0)
+    assert rejection().endswith('; the drive keeps holding 100 V (DC)')
+    assert graph.call(enable, SetBool.Request(data=False)).success
+    assert graph.spin_until(lambda: node.model.drive.mode == 'idle', 10.0)
+    assert rejection([480.0, 100.0, 0.0, 1.0], 'drive_rejected_disabled').endswith('; ' + idle)
+    assert node.last_command is None and diagnosed() == ('none', idle)
+
+
+def test_drive_direction_descriptor_admits_only_plus_and_minus_one(rclpy_context):
+    node = SimNode(context=rclpy_context, parameter_overrides=overrides(drive__direction=-1))
+    try:
+        descriptor = node.describe_parameter('drive.direction')
+        assert descriptor.additional_constraints == '+1 or -1'
+        rng = descriptor.integer_range[0]
+        assert (rng.from_value, rng.to_value, rng.step) == (-1, 1, 2)
+        assert node.model.drive.active is None  # amplitude 0: idle, direction kept for later
+    finally:
+        node.destroy_node()
+    with pytest.raises(ParameterException, match='drive.direction'):
+        SimNode(context=rclpy_context, parameter_overrides=overrides(drive__direction=0))
 
 
 # ------------------------------------------------------------------ vibrometer
@@ -466,12 +709,14 @@ def test_sim_time_drives_clock_followers_and_runs_are_reproducible(graph):
     follower = graph.add_background(Node('follower', context=graph.context,
                                          parameter_overrides=overrides(use_sim_time=True)))
     first, vib_first = _sim_run(graph, 'probe_a', 500_000_000)
+    # the node is gone, but its last /clock messages may still be on their way to the
+    # recorder and the follower: let both drain before comparing them
+    graph.spin_for(0.2)
     assert len(clock.msgs) > 10
     ticks = [m.clock.sec * 1_000_000_000 + m.clock.nanosec for m in list(clock.msgs)]
     assert np.all(np.diff(ticks) > 0) and ticks[-1] >= 500_000_000
     # batches of 10 ms of simulated time
     assert all(t % 10_000_000 == 0 for t in ticks)
-    graph.spin_for(0.2)
     assert follower.get_clock().ros_time_is_active
     assert follower.get_clock().now().nanoseconds == ticks[-1]
     assert first[-1][0] <= ticks[-1]
