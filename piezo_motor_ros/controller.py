@@ -20,13 +20,22 @@ step: this is the *DC window*. The controller therefore
 2. finishes (state ``settling``) with a DC hold ``V = (x* - base) / dc_gain`` and corrects V
    from the measured error until inside ``tolerance``;
 3. reports ``settled`` once the error stayed inside ``tolerance`` for ``settle_time``, and keeps
-   holding (a disturbance out of the window starts a new correction).
+   holding (a disturbance out of the window starts a new correction, which has a
+   ``move_timeout`` of its own).
+
+A burst whose feedback shows the rotor past the target by more than the DC window and a step
+(the base beyond the window on the far side: a load changed the step) is cut at the end of its
+running period, and the move corrects back from rest. A move whose target new soft limits
+exclude stops with state ``error``.
 
 The controller never assumes when the driver applied a command: a command that must move the
 rotor visibly (every burst, every DC move larger than a few ``rest_band``) is timed from the
 first sample that moved (waiting at most ``start_timeout``), and evaluated once its duration
 has passed from there and the rotor is at rest (all samples of the last ``rest_time`` within
 ``rest_band``); other commands wait their duration plus ``command_latency`` and rest.
+A sample stamped more than 0.1 s before the previous one starts a new time base (the feedback
+source restarted): a running move or hold stops with state ``error``, and later samples and
+targets are taken in the new time base.
 
 Step model and estimator
 ------------------------
@@ -44,7 +53,12 @@ Stall
 A burst whose displacement in the commanded direction is below ``stall_progress`` times the
 unloaded model prediction is a *no-progress* burst; after each one the burst limit shrinks
 four-fold (so an overload does not drag the rotor far back), and ``stall_bursts`` of them in a
-row stop the move with state ``stalled``.
+row stop the move with state ``stalled``. No-progress bursts do not enter the step fit, and the
+first target after a stall starts again from the model's step (the load may be gone).
+
+Settings that cannot work are refused (:func:`check_drive`): amplitudes above the motor's
+``max_voltage``, and a coarse drive whose model step at ``coarse_amplitude`` is not at least
+1 % of the stator twist ``dc_gain * coarse_amplitude`` the commanded way in both directions.
 """
 
 import collections
@@ -93,6 +107,19 @@ _REST_TIMEOUT = 0.1
 _MIN_ADVANCE = 1e-9
 # A DC move counts as visible (timed from its first motion) above this many rest bands.
 _VISIBLE = 4.0
+# A sample stamped earlier than the previous one by at most this much [s] is a late or repeated
+# sample and is ignored; one stamped earlier by more means the feedback source started a new
+# time base (a simulator restarted in sim time, /clock reset), and the controller re-bases.
+# Larger than any reordering of one publisher's samples (sim_node publishes 10 ms batches),
+# small enough that a restart right after the old one started is caught too.
+_TIME_BACK_TOLERANCE = 0.1
+# A coarse drive can position when its model per-cycle step along the commanded direction is at
+# least this fraction of the stator twist per cycle (dc_gain * coarse_amplitude), both ways.
+# With Table 2 a symmetric waveform (duty 0.5) gives numerical zero (3e-5 of the twist, either
+# sign), the controller already stalls at 0.1 % (duty 0.6, 480 V) and crawls below 1 % (duty
+# 0.3 at 640 V, 0.4 %: 3.7 s for 0.01 rad), while duty 0 at 1 kHz steps 44-86 % of the twist.
+# 1 % is ten times the stalling level.
+_MIN_STEP_FRACTION = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,8 +173,8 @@ CONFIG_SPECS = collections.OrderedDict((
                           '(must match the driver)', 1.0, 1e9)),
     ('soft_limit_lower', Spec('rad', 'targets below are rejected', -1e6, 1e6)),
     ('soft_limit_upper', Spec('rad', 'targets above are rejected', -1e6, 1e6)),
-    ('move_timeout', Spec('s', 'a move not settled after this long stops with error',
-                          0.01, 1e5)),
+    ('move_timeout', Spec('s', 'a move (or the correction of a disturbed settled hold) not '
+                          'settled after this long stops with error', 0.01, 1e5)),
     ('stall_bursts', Spec('', 'consecutive no-progress bursts that declare a stall', 1, 100,
                           int)),
     ('stall_progress', Spec('1', 'a burst moving less than this fraction of the unloaded '
@@ -383,6 +410,62 @@ class StepTable:
                    float(duty))
 
 
+def check_drive(config, table, max_voltage=None):
+    """
+    Check that the settings can position with the drive their step table describes.
+
+    The amplitudes must not exceed the motor's largest voltage (the driver refuses such
+    commands), and the table's per-cycle step at ``coarse_amplitude`` must go the commanded way
+    in both directions by at least 1 % of the stator twist ``dc_gain * coarse_amplitude``
+    (a waveform that does not stick-slip, e.g. duty 0.5, or a frequency at which backward
+    bursts go forward, cannot position).
+
+    Parameters
+    ----------
+    config : ControllerConfig
+        The settings.
+    table : StepTable
+        The model-based step table of the settings' coarse drive.
+    max_voltage : float, optional
+        Largest drive amplitude of the motor [V] (default: the table's top amplitude, which
+        :meth:`StepTable.from_model` puts at the model's ``max_voltage``).
+
+    Raises
+    ------
+    ParameterError
+        Naming the settings, their values and what the table computed.
+
+    """
+    top = float(table.amplitudes[-1]) if max_voltage is None else float(max_voltage)
+    # min <= coarse <= max_amplitude already holds: the names of all that are too high
+    high = [n for n in ('min_amplitude', 'coarse_amplitude', 'max_amplitude')
+            if getattr(config, n) > top]
+    if high:
+        values = ', '.join(f'{n} = {getattr(config, n):g} V' for n in high)
+        raise ParameterError(', '.join(high + ['max_voltage']),
+                             tuple(getattr(config, n) for n in high) + (top,),
+                             f'<= max_voltage = {top:g} V',
+                             f'{values} {"is" if len(high) == 1 else "are"} above the motor\'s '
+                             f'max_voltage = {top:g} V (the driver refuses larger amplitudes): '
+                             f'must be <= {top:g} V')
+    a = config.coarse_amplitude
+    twist = table.dc_gain * a
+    need = _MIN_STEP_FRACTION * twist
+    forward = table.per_cycle(1, a)
+    backward = -table.per_cycle(-1, a)  # signed: a working backward step is negative
+    if not (forward >= need and backward <= -need):
+        allowed = (f'per-cycle steps >= {need:.3g} rad forward and <= {-need:.3g} rad '
+                   f'backward ({100 * _MIN_STEP_FRACTION:g} % of the stator twist {twist:.3g} '
+                   f'rad at {a:g} V)')
+        raise ParameterError(
+            'coarse_frequency, coarse_duty, coarse_amplitude',
+            (config.coarse_frequency, config.coarse_duty, a), allowed,
+            f'coarse drive coarse_frequency = {config.coarse_frequency:g} Hz, coarse_duty = '
+            f'{config.coarse_duty:g}, coarse_amplitude = {a:g} V cannot position: its model '
+            f'per-cycle step is {forward:+.3g} rad forward and {backward:+.3g} rad backward; '
+            f'allowed: {allowed}')
+
+
 # ------------------------------------------------------------------------------ estimator
 class StepEstimator:
     """
@@ -413,6 +496,13 @@ class StepEstimator:
 
     def reset(self):
         """Forget every observation: back to the model-based guess."""
+        self.reset_steps()
+        g = self._table.dc_gain
+        self._dc_sxx = 100.0 ** 2
+        self._dc_sxy = self._dc_sxx * g
+
+    def reset_steps(self):
+        """Forget the observed bursts (not the DC gain): back to the model's step guess."""
         self._sxy = {}
         self._sxx = {}
         self._count = {1: 0, -1: 0}
@@ -420,9 +510,6 @@ class StepEstimator:
             w = self._table.per_cycle(direction, self._reference) ** 2
             self._sxx[direction] = w
             self._sxy[direction] = w
-        g = self._table.dc_gain
-        self._dc_sxx = 100.0 ** 2
-        self._dc_sxy = self._dc_sxx * g
 
     def observed(self, direction):
         """Return the number of bursts observed in ``direction``."""
@@ -559,6 +646,11 @@ class StepController:
     table : StepTable, optional
         Model-based step guess; default simulated from Table 2 for the coarse drive.
 
+    Raises
+    ------
+    ParameterError
+        If the table says the settings cannot position (:func:`check_drive`).
+
     """
 
     def __init__(self, config=None, table=None):
@@ -568,6 +660,7 @@ class StepController:
         if table is None:
             table = StepTable.from_model(frequency=self._config.coarse_frequency,
                                          duty=self._config.coarse_duty)
+        check_drive(self._config, table)
         self._estimator = StepEstimator(table, self._config.coarse_amplitude)
         self._state = IDLE
         self._message = 'no target yet'
@@ -587,14 +680,59 @@ class StepController:
     # ------------------------------------------------------------------ settings
     @property
     def config(self):
-        """Get or set the :class:`ControllerConfig` (a new one applies at once)."""
+        """
+        Get or set the :class:`ControllerConfig` (a new one applies at once).
+
+        Setting it is :meth:`configure` without the returned command: use that to learn the
+        stop to send when the new soft limits exclude the running move's target.
+        """
         return self._config
 
     @config.setter
     def config(self, config):
+        self.configure(config)
+
+    def configure(self, config, table=None):
+        """
+        Apply new settings, and a new step table with them if given, at once.
+
+        Parameters
+        ----------
+        config : ControllerConfig
+            The settings.
+        table : StepTable, optional
+            New model-based guess (e.g. for a new coarse drive); it forgets the learned steps.
+
+        Returns
+        -------
+        DriveCommand or None
+            The stop to send when the new soft limits exclude the target of the running move
+            (which then ends with state ``error``).
+
+        Raises
+        ------
+        TypeError
+            If ``config`` is not a :class:`ControllerConfig`.
+        ParameterError
+            If the step table says the settings cannot position (:func:`check_drive`); nothing
+            changes then.
+
+        """
         if not isinstance(config, ControllerConfig):
             raise TypeError('config must be a ControllerConfig')
+        check_drive(config, self._estimator.table if table is None else table)
         self._config = config
+        if table is not None:
+            self._estimator = StepEstimator(table, config.coarse_amplitude)
+        # a move must not go on to a target the new limits forbid (nor hold it)
+        if self._state in (MOVING, SETTLING, SETTLED):
+            lower, upper = config.soft_limit_lower, config.soft_limit_upper
+            if not lower <= self._target <= upper:
+                name, limit = (('soft_limit_upper', upper) if self._target > upper
+                               else ('soft_limit_lower', lower))
+                return self.fault(f'move to {self._target:.9g} rad stopped: the target is '
+                                  f'outside the new soft limit {name} = {limit:g} rad')
+        return None
 
     @property
     def estimator(self):
@@ -602,7 +740,16 @@ class StepController:
         return self._estimator
 
     def set_table(self, table):
-        """Replace the model-based guess (e.g. after a change of the coarse drive)."""
+        """
+        Replace the model-based guess (e.g. after a change of the coarse drive).
+
+        Raises
+        ------
+        ParameterError
+            If the table says the settings cannot position (:func:`check_drive`).
+
+        """
+        check_drive(self._config, table)
         self._estimator = StepEstimator(table, self._config.coarse_amplitude)
 
     @property
@@ -707,6 +854,10 @@ class StepController:
         active = self._state in (MOVING, SETTLING, SETTLED)
         if active and abs(value - self._target) <= 0.5 * self._config.tolerance:
             return None
+        if self._state == STALLED:
+            # The fit describes the load that stalled (or one it outgrew); the load may be gone
+            # now, and planning the new move with the stalled step would overshoot it.
+            self._estimator.reset_steps()
         self._target = value
         self._state = MOVING
         self._stopping = False  # a stop still settling becomes this move's first wait
@@ -810,7 +961,10 @@ class StepController:
         Parameters
         ----------
         t : float
-            Plant time of the sample [s]; samples not later than the previous one are ignored.
+            Plant time of the sample [s]. Samples not later than the previous one are ignored,
+            unless more than 0.1 s earlier: that is a new time base of the feedback source
+            (e.g. a simulator restarted), which stops a move with state ``error`` and is
+            taken from then on.
         position : float
             Joint angle [rad].
 
@@ -826,8 +980,11 @@ class StepController:
             if self._state in (MOVING, SETTLING, SETTLED):
                 return self.fault(f'non-finite joint sample (t={t!r} s, position={x!r} rad)')
             return None
-        if math.isfinite(self._t) and t <= self._t:
+        back = math.isfinite(self._t) and t < self._t - _TIME_BACK_TOLERANCE
+        if math.isfinite(self._t) and t <= self._t and not back:
             return None
+        if back:
+            return self._time_went_back(t, x)
         self._t_prev = self._t
         self._t, self._x = t, x
         self._remember(t, x)
@@ -838,16 +995,20 @@ class StepController:
         if self._new_move:
             self._new_move = False
             self._t_start = t
+            self._t_clock = t
             self._x_start = x
         c = self._config
-        if self._state != SETTLED and t - self._t_start > c.move_timeout:
-            self._halt(ERROR, f'move timed out after {t - self._t_start:.3g} s (move_timeout '
+        if self._state != SETTLED and t - self._t_clock > c.move_timeout:
+            what = 'move' if self._t_clock == self._t_start else 'correction of the settled hold'
+            self._halt(ERROR, f'{what} timed out after {t - self._t_clock:.3g} s (move_timeout '
                        f'{c.move_timeout:g} s), error {self._target - x:.3g} rad')
             return STOP
         cmd = None
         if self._pending is not None:
             if self._regressing():
                 return self._abort_burst()
+            if self._passed_target():
+                return self._cut_burst()
             if not self._ready():
                 return None
             cmd = self._evaluate()
@@ -860,6 +1021,30 @@ class StepController:
         if self._phase == 'plan':
             cmd = self._plan()
         return cmd
+
+    def _time_went_back(self, t, x):
+        # A new time base: what was timed in the old one (the rest window, the running move)
+        # means nothing in the new one, and neither does the drive state the controller
+        # assumed (a restarted simulator idles at 0 V).
+        old = self._t
+        self._t_prev = math.nan
+        self._t, self._x = t, x
+        self._window.clear()
+        self._remember(t, x)
+        jump = (f'joint sample time went back from {old:.6g} s to {t:.6g} s (feedback source '
+                f'restarted?)')
+        if self._state in (MOVING, SETTLING, SETTLED):
+            target = self._target
+            self._t_start = self._t_clock = math.nan
+            self._x_start = math.nan
+            self._halt(ERROR, f'{jump}: move to {target:.9g} rad stopped, drive off; send the '
+                       f'target again')
+            return STOP
+        if self._pending is not None:
+            # a stop still settling waits for rest in the new time base
+            self._pending.t_cmd = t
+            self._pending.t_motion = None
+        return None
 
     def _remember(self, t, x):
         w = self._window
@@ -906,6 +1091,35 @@ class StepController:
                  + 2.0 * self._estimator.table.per_cycle(p.direction, c.coarse_amplitude))
         return p.direction * (self._x - p.base) < -limit
 
+    def _passed_target(self):
+        p = self._pending
+        # only a burst still running by its timing is cut: a finished one is evaluated (and
+        # teaches the estimator its larger step) as usual
+        if p.kind != 'burst' or p.t_motion is None:
+            return False
+        if self._t >= max(p.t_motion, p.t_cmd) + p.duration:
+            return False
+        # The base (where the rotor rests at 0 V) lies between the rotor and the rotor less the
+        # stator twist (at most dc_gain * max_amplitude = the DC window), and a burst ends well
+        # when it lands between the target and one window below. A rotor past the target by
+        # more than a window and a step (margin for the swing of the slip) has put the base
+        # beyond that on the far side, either way of burst: it overshoots (a load changed the
+        # step, or the estimate was wrong).
+        c = self._config
+        limit = (self._estimator.dc_gain * c.max_amplitude
+                 + self._estimator.table.per_cycle(p.direction, c.coarse_amplitude))
+        return p.direction * (self._x - self._target) > limit
+
+    def _cut_burst(self):
+        p = self._pending
+        c = self._config
+        # Stop at the end of the running period, as a retarget does; the plan from rest then
+        # corrects back. An incomplete burst teaches the estimator nothing.
+        self._pending = _Pending('stop', self._t, 1.0 / c.coarse_frequency, False, self._x)
+        self._message = (f'burst {self._bursts} cut: the rotor passed the target by '
+                         f'{p.direction * (self._x - self._target):.3g} rad (load changed?)')
+        return STOP
+
     def _abort_burst(self):
         p = self._pending
         c = self._config
@@ -940,8 +1154,11 @@ class StepController:
         observed = p.direction * (self._x - p.base)
         predicted = self._estimator.predict(p.direction, p.amplitude, p.cycles)
         nominal = self._estimator.table.displacement(p.direction, p.amplitude, p.cycles)
-        self._estimator.update(p.direction, p.amplitude, p.cycles, observed)
         if observed < c.stall_progress * nominal:
+            # Not learned: a burst that made no progress (an overload, the rotor dragged back)
+            # says nothing about the step scale of a move that can progress, and fitting it
+            # would leave the clipped scale 0.05 for the next move (20 times too many cycles
+            # once the load is gone). The burst limit shrinks, and a stall ends the move.
             self._no_progress += 1
             self._cap = max(1, self._cap // _BURST_GROWTH)
             if self._no_progress >= c.stall_bursts:
@@ -950,6 +1167,7 @@ class StepController:
                     f'{nominal:.3g} rad expected unloaded'))
                 return STOP
         else:
+            self._estimator.update(p.direction, p.amplitude, p.cycles, observed)
             self._no_progress = 0
             if predicted > 0 and _CONSISTENT[0] <= observed / predicted <= _CONSISTENT[1]:
                 self._cap = min(c.max_burst_cycles, self._cap * _BURST_GROWTH)
@@ -964,6 +1182,10 @@ class StepController:
                 self._message = (f'settled at {self._x:.9g} rad, error {err:.3g} rad, after '
                                  f'{self._t - self._t_start:.4g} s')
             return None
+        if self._state == SETTLED:
+            # a disturbance of the settled hold: its correction gets a move_timeout of its own
+            # (the hold may have lasted longer than move_timeout)
+            self._t_clock = self._t
         self._state = SETTLING
         self._message = f'left the window (error {err:.3g} rad): correcting'
         self._phase = 'plan'
@@ -1054,6 +1276,7 @@ class StepController:
         self._no_progress = 0
         self._cap = self._config.first_burst_cycles
         self._t_start = math.nan
+        self._t_clock = math.nan  # start of the move_timeout clock: the move, or a correction
         self._x_start = math.nan
         self._t_in = math.nan
 

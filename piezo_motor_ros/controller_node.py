@@ -24,6 +24,15 @@ end of the running sawtooth period), answered when the rotor is at rest with whe
 (or after ``feedback_timeout`` with the last position). Changing ``coarse_frequency`` or
 ``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps.
 
+Every parameter is validated at start-up as ``ros2 param set`` validates it: a bad value ends
+the node with exit status 1 and ``bad start-up parameters: ...`` naming it, its value and the
+allowed range; a bad ``ros2 param set`` fails with that reason. Besides the ranges, the
+amplitudes must not exceed the model's ``max_voltage``, and the step table of the coarse drive
+must say it steps both ways (:func:`piezo_motor_ros.controller.check_drive`). Soft limits set
+during a move that exclude its target stop it (state error). joint_states whose stamps jump
+back by more than 0.1 s (sim_node restarted in sim time) stop a running move or hold (state
+error) and start a new time base; the next target works as usual.
+
 The status is a DiagnosticStatus because it is the standard key-value status message:
 ``level`` says OK (idle, moving, settling, settled), WARN (stalled) or ERROR (error); the keys
 are ``state``, ``target``, ``position``, ``error``, ``progress`` [rad], ``steps_commanded``,
@@ -80,6 +89,41 @@ _FEEDBACK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                            reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
+def _check_node_parameter(name, value):
+    """
+    Validate one node-only parameter (start-up and ``ros2 param set`` alike).
+
+    The descriptors take integers for the floating-point ones (dynamic typing), and then rclpy
+    checks neither their type nor their range: this does, for every value.
+
+    Parameters
+    ----------
+    name : str
+        ``joint_name`` or a key of ``_NODE_FLOATS``.
+    value : object
+        The proposed value.
+
+    Raises
+    ------
+    ParameterError
+        Naming the parameter, the value and the allowed range.
+
+    """
+    if name == 'joint_name':
+        if not (isinstance(value, str) and value):
+            raise ParameterError(name, value, 'a non-empty string',
+                                 f'parameter {name!r} = {value!r}: must be a non-empty string')
+        return
+    _, unit, _, lo, hi = _NODE_FLOATS[name]
+    allowed = f'>= {lo:g} and <= {hi:g} {unit}'
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(name, value, allowed, f'parameter {name!r} = {value!r} is not a '
+                             f'number: must be {allowed}')
+    if not (math.isfinite(value) and lo <= value <= hi):
+        raise ParameterError(name, value, allowed, f'parameter {name!r} = {value!r} is out of '
+                             f'range: must be {allowed}')
+
+
 def _descriptor(name, unit, description, minimum=None, maximum=None, kind=float,
                 read_only=False):
     text = f'{description} [{unit}]' if unit else description
@@ -132,13 +176,19 @@ class ControllerNode(Node):
                 name, spec.unit, f'motor model for the initial step guess: {spec.description}',
                 spec.minimum, spec.maximum, kind, read_only=True))
 
+        # every start-up value passes the checks a `ros2 param set` passes (ParameterError)
         config = ctl.ControllerConfig(**{n: self.get_parameter(n).value
                                          for n in ctl.CONFIG_SPECS})
         self._model = MotorParams.from_mapping({n: self.get_parameter(n).value
                                                 for n in PARAMETER_SPECS})
+        for name in (*_NODE_FLOATS, 'joint_name'):
+            _check_node_parameter(name, self.get_parameter(name).value)
         self._joint = self.get_parameter('joint_name').value
         self._feedback_timeout = float(self.get_parameter('feedback_timeout').value)
-        self._controller = ctl.StepController(config, self._table(config))
+        table = self._table(config)
+        ctl.check_drive(config, table, self._model.max_voltage)
+        self._validated_table = table  # the table of the last validated coarse drive
+        self._controller = ctl.StepController(config, table)
 
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_fresh = None  # steady time of the last sample with a new stamp
@@ -160,7 +210,7 @@ class ControllerNode(Node):
         self.create_timer(_WATCHDOG_PERIOD, self._watchdog, clock=self._steady)
         self.create_timer(_DIAGNOSTICS_PERIOD, self._publish_diagnostics, clock=self._steady)
         self._status_timer = self.create_timer(
-            1.0 / self.get_parameter('status_rate').value, self._publish_status,
+            1.0 / float(self.get_parameter('status_rate').value), self._publish_status,
             clock=self._steady)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
@@ -223,10 +273,21 @@ class ControllerNode(Node):
         stamp = msg.header.stamp
         t = stamp.sec + 1e-9 * stamp.nanosec
         before = self._controller.status().stamp
+        was = self._controller.state
         self._last_rx = self._steady.now()
         cmd = self._controller.update(t, x)
-        if not (math.isfinite(before) and t <= before):
+        after = self._controller.status().stamp
+        # fresh: the controller took the sample (a new stamp, or a new time base after a
+        # restart of the feedback source)
+        if math.isfinite(after) and after != before:
             self._last_fresh = self._last_rx
+        if self._controller.state == ctl.ERROR and was != ctl.ERROR:
+            # (a time jump, a timeout, a non-finite sample; the watchdog logs its own)
+            self.get_logger().error(f'joint_states: {self._controller.status().message}')
+        elif math.isfinite(before) and after < before:
+            self.get_logger().warn(
+                f'joint_states time went back from {before:.6g} s to {after:.6g} s: taken as a '
+                f'restart of the feedback source')
         self._send(cmd)
         if self._stop_waiters and not self._controller.stopping:
             for done in self._stop_waiters:
@@ -337,7 +398,7 @@ class ControllerNode(Node):
     # ------------------------------------------------------------------ parameters
     def _proposed(self, params):
         values = {n: self.get_parameter(n).value for n in ctl.CONFIG_SPECS}
-        node = {n: self.get_parameter(n).value for n in _NODE_FLOATS}
+        node = {n: self.get_parameter(n).value for n in (*_NODE_FLOATS, 'joint_name')}
         for p in params:
             if p.name in values:
                 values[p.name] = p.value
@@ -345,25 +406,26 @@ class ControllerNode(Node):
                 node[p.name] = p.value
         return values, node
 
+    def _table_for(self, config):
+        # the table of the coarse drive of `config`: the one in use, or a new simulation
+        table = self._validated_table
+        if (table.frequency, table.duty) != (config.coarse_frequency, config.coarse_duty):
+            table = self._table(config)
+        return table
+
     def _validate_parameters(self, params):
         values, node = self._proposed(params)
         try:
-            ctl.ControllerConfig(**values)
+            config = ctl.ControllerConfig(**values)
+            for name, value in node.items():
+                _check_node_parameter(name, value)
+            # the step table of the proposed drive must say it can position (~40 ms to
+            # simulate when the coarse drive changes; kept for _apply_parameters)
+            table = self._table_for(config)
+            ctl.check_drive(config, table, self._model.max_voltage)
         except ParameterError as err:
             return SetParametersResult(successful=False, reason=str(err))
-        for name, (_, unit, _, lo, hi) in _NODE_FLOATS.items():
-            v = node[name]
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool)
-            if not (ok and math.isfinite(v) and lo <= v <= hi):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'parameter {name!r} = {v!r} is out of range: must be >= {lo:g} and '
-                           f'<= {hi:g} {unit}')
-        for p in params:
-            if p.name == 'joint_name' and not (isinstance(p.value, str) and p.value):
-                return SetParametersResult(
-                    successful=False,
-                    reason=f"parameter 'joint_name' = {p.value!r}: must be a non-empty string")
+        self._validated_table = table
         return SetParametersResult(successful=True)
 
     def _apply_parameters(self, params):
@@ -372,11 +434,17 @@ class ControllerNode(Node):
             values, _ = self._proposed(params)
             old = self._controller.config
             new = ctl.ControllerConfig(**values)
-            self._controller.config = new
+            table = None
             if (new.coarse_frequency, new.coarse_duty) != (old.coarse_frequency,
                                                            old.coarse_duty):
                 # the guess belongs to one drive: a new coarse drive starts from a new guess
-                self._controller.set_table(self._table(new))
+                table = self._table_for(new)
+            # new soft limits that exclude the running move's target stop it
+            cmd = self._controller.configure(new, table)
+            if cmd is not None:
+                self.get_logger().error(self._controller.status().message)
+                self._send(cmd)
+                self._after_step()
         if 'feedback_timeout' in names:
             self._feedback_timeout = float(self.get_parameter('feedback_timeout').value)
         if 'joint_name' in names:
@@ -384,7 +452,7 @@ class ControllerNode(Node):
         if 'status_rate' in names:
             self.destroy_timer(self._status_timer)
             self._status_timer = self.create_timer(
-                1.0 / self.get_parameter('status_rate').value, self._publish_status,
+                1.0 / float(self.get_parameter('status_rate').value), self._publish_status,
                 clock=self._steady)
 
 

@@ -372,3 +372,192 @@ def test_settled_hold_corrects_a_disturbance(table):
     assert controller.state == ctl.SETTLING
     assert cmd.frequency == 0.0
     assert cmd.amplitude == pytest.approx(level - 5e-6 / controller.estimator.dc_gain, rel=1e-9)
+
+
+# ------------------------------------------------------------------------------ review fixes
+def test_a_disturbed_hold_after_move_timeout_is_corrected(table):
+    # the settled hold lasts longer than move_timeout; a disturbance then starts a correction
+    # with a move_timeout of its own, and the hold is not dropped as a timed-out move
+    config = dataclasses.replace(CONFIG, move_timeout=0.5)
+    controller, model = make(table, config=config)
+    start, _ = move(controller, model, 0.003)
+    assert controller.state == ctl.SETTLED
+    held = ctl.run_closed_loop(controller, model, 1.0, SAMPLE, LATENCY)
+    assert controller.state == ctl.SETTLED and not held.commands
+    t = held.t[-1] + SAMPLE
+    model.command(controller.update(t, float(model.state[2]) + 5e-6))
+    assert controller.state == ctl.SETTLING
+    ctl.run_closed_loop(controller, model, 0.5, SAMPLE, LATENCY,
+                        stop_when=lambda c: c.state in DONE)
+    assert controller.state == ctl.SETTLED, controller.status().message
+    assert abs(model.state[2] - (start + 0.003)) <= TOL
+    assert controller.dc_level > 0.0
+
+
+def test_a_correction_of_the_hold_times_out_on_its_own_clock(table):
+    config = dataclasses.replace(CONFIG, move_timeout=0.5)
+    controller, model = make(table, config=config)
+    move(controller, model, 0.003)
+    held = ctl.run_closed_loop(controller, model, 1.0, SAMPLE, LATENCY)
+    # a sensor stuck 5e-6 rad off: the correction can never finish
+    t0 = held.t[-1] + SAMPLE
+    x = float(model.state[2]) + 5e-6
+    k = 0
+    while controller.state != ctl.ERROR and k < 1000:
+        controller.update(t0 + k * SAMPLE, x)
+        k += 1
+    assert controller.state == ctl.ERROR
+    assert 'correction of the settled hold timed out' in controller.status().message
+    # it ran for move_timeout from the disturbance, not from the start of the move
+    assert 0.5 < (k - 1) * SAMPLE <= 0.5 + SAMPLE
+
+
+def test_after_a_stall_the_next_move_does_not_overshoot(table, stall_torque):
+    controller, model = make(table, 2.0 * stall_torque)
+    move(controller, model, 0.01, duration=5.0)
+    assert controller.state == ctl.STALLED
+    # the bursts without progress taught the estimator nothing
+    assert controller.estimator.observed(1) == 0
+    assert controller.estimator.scale(1) == pytest.approx(1.0)
+    model.load_torque = 0.0  # the load is gone
+    ctl.run_closed_loop(controller, model, 0.05, SAMPLE)
+    start, result = move(controller, model, 0.003)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert abs(model.state[2] - (start + 0.003)) <= TOL
+    assert status.steps_commanded <= 0.003 / mean_step(1) + 5
+    # never beyond the target by more than a DC window (the swing of a healthy approach)
+    assert (result.position - (start + 0.003)).max() <= table.dc_gain * CONFIG.max_amplitude
+
+
+def test_after_a_stall_a_new_target_starts_from_the_model_step(table, stall_torque):
+    # a half-stall load teaches a small forward step; a heavier one then stalls the motor
+    controller, model = make(table, 0.5 * stall_torque)
+    move(controller, model, 0.01)
+    assert controller.estimator.scale(1) < 0.8
+    model.load_torque = 2.0 * stall_torque
+    move(controller, model, 0.01, duration=5.0)
+    assert controller.state == ctl.STALLED
+    model.load_torque = 0.0
+    controller.set_target(controller.position + 0.003)
+    # the fit of the load that stalled is forgotten: the first burst trusts the model again
+    assert controller.estimator.scale(1) == pytest.approx(1.0)
+    assert controller.estimator.observed(1) == 0
+    dc_gain = controller.estimator.dc_gain
+    ctl.run_closed_loop(controller, model, 5.0, SAMPLE, LATENCY,
+                        stop_when=lambda c: c.state in DONE)
+    assert controller.state == ctl.SETTLED
+    assert controller.estimator.dc_gain == pytest.approx(dc_gain, rel=0.1)
+
+
+@pytest.mark.parametrize('distance, load', [(-0.1, 0.5), (0.1, -0.5)])
+def test_a_load_change_mid_burst_cuts_the_burst_past_the_target(table, stall_torque, distance,
+                                                                load):
+    # a load that helps the motion engages during a long burst: its steps grow ~1.5-fold, and
+    # the burst is cut once the feedback shows the base past the target
+    controller, model = make(table)
+    start = float(model.state[2])
+    target = start + distance
+    controller.set_target(target)
+    first = ctl.run_closed_loop(controller, model, 0.06, SAMPLE, LATENCY)
+    assert first.commands[-1][1].cycles > 100  # the long burst is running
+    model.load_torque = load * stall_torque
+    result = ctl.run_closed_loop(controller, model, 10.0, SAMPLE, LATENCY,
+                                 stop_when=lambda c: c.state in DONE, oversample=10)
+    assert controller.state == ctl.SETTLED, controller.status().message
+    assert abs(model.state[2] - target) <= TOL
+    direction = 1 if distance > 0 else -1
+    past = (direction * (result.fine_position - target)).max()
+    # cut when past by a DC window and a model step; until the stop ends the running period
+    # (one sample period, the latency, one drive period) the loaded steps go on
+    window = table.dc_gain * CONFIG.max_amplitude
+    loaded = mean_step(direction, load * stall_torque)
+    on = (SAMPLE + LATENCY + 1.0 / CONFIG.coarse_frequency) * CONFIG.coarse_frequency
+    assert past <= window + table.per_cycle(direction, 480.0) + on * loaded
+    assert past <= 0.05 * abs(distance)
+
+
+def test_feedback_time_going_back_restarts_the_time_base(table):
+    controller, model = make(table)
+    move(controller, model, 0.002)
+    ctl.run_closed_loop(controller, model, 0.2, SAMPLE)
+    assert controller.state == ctl.SETTLED
+    old = controller.status().stamp
+    here = controller.position
+    # a late sample (within 0.1 s) is ignored as before
+    assert controller.update(old - 0.01, here + 1e-3) is None
+    assert controller.position == here and controller.state == ctl.SETTLED
+    # the simulator restarted: time from 0, rotor at 0, drive idle
+    fresh = MotorModel()
+    fresh.advance(0.01)
+    assert controller.update(fresh.time, float(fresh.state[2])) == ctl.STOP
+    status = controller.status()
+    assert status.state == ctl.ERROR
+    assert f'time went back from {old:.6g} s to {fresh.time:.6g} s' in status.message
+    assert status.stamp == fresh.time and status.dc_level == 0.0
+    # the new samples are taken, and a new target works in the new time base
+    start, _ = move(controller, fresh, 0.001)
+    assert controller.state == ctl.SETTLED, controller.status().message
+    assert abs(fresh.state[2] - (start + 0.001)) <= TOL
+
+
+def test_a_soft_limit_tightened_mid_move_stops_it(table):
+    controller, model = make(table)
+    controller.set_target(0.1)
+    ctl.run_closed_loop(controller, model, 0.03, SAMPLE, LATENCY)
+    assert controller.state == ctl.MOVING
+    # a change that keeps the target inside lets the move go on
+    assert controller.configure(dataclasses.replace(CONFIG, soft_limit_upper=1.0)) is None
+    assert controller.state == ctl.MOVING
+    cmd = controller.configure(dataclasses.replace(CONFIG, soft_limit_upper=0.05))
+    assert cmd == ctl.STOP
+    status = controller.status()
+    assert status.state == ctl.ERROR
+    assert 'soft_limit_upper = 0.05 rad' in status.message and '0.1 rad' in status.message
+    model.command(cmd)
+    result = ctl.run_closed_loop(controller, model, 0.2, SAMPLE, LATENCY)
+    assert not result.commands
+    assert model.state[2] < 0.05
+    # the property setter applies the same check (a lower limit above the target this time)
+    controller.set_target(0.01)
+    ctl.run_closed_loop(controller, model, 0.01, SAMPLE, LATENCY)
+    controller.config = dataclasses.replace(CONFIG, soft_limit_lower=0.02)
+    assert controller.state == ctl.ERROR
+    assert 'soft_limit_lower = 0.02 rad' in controller.status().message
+
+
+@pytest.mark.parametrize('frequency, duty', [
+    (5000.0, 0.0), (20000.0, 0.0), (1000.0, 0.3), (1000.0, 0.5), (1000.0, 1.0)])
+def test_a_coarse_drive_its_step_table_says_cannot_work_is_rejected(frequency, duty):
+    # backward bursts that go forward (5-20 kHz), no or a wrong-signed step (duty 0.3-1)
+    config = dataclasses.replace(CONFIG, coarse_frequency=frequency, max_frequency=20000.0,
+                                 coarse_duty=duty)
+    bad = ctl.StepTable.from_model(frequency=frequency, duty=duty)
+    with pytest.raises(ParameterError) as err:
+        ctl.check_drive(config, bad)
+    text = str(err.value)
+    for name in ('coarse_frequency', 'coarse_duty', 'coarse_amplitude'):
+        assert name in err.value.name and name in text
+    assert f'coarse_frequency = {frequency:g} Hz' in text and f'coarse_duty = {duty:g}' in text
+    assert f'{bad.per_cycle(1, 480.0):+.3g} rad forward' in text
+    assert f'{-bad.per_cycle(-1, 480.0):+.3g} rad backward' in text
+    with pytest.raises(ParameterError):
+        ctl.StepController(config, bad)
+
+
+def test_working_coarse_drives_pass_the_step_table_check(table):
+    ctl.check_drive(CONFIG, table)
+    config = dataclasses.replace(CONFIG, coarse_frequency=2000.0)
+    ctl.check_drive(config, ctl.StepTable.from_model(frequency=2000.0))
+
+
+def test_amplitudes_above_max_voltage_are_rejected(table):
+    config = dataclasses.replace(CONFIG, max_amplitude=1000.0)
+    with pytest.raises(ParameterError) as err:
+        ctl.StepController(config, table)  # the table ends at the model's 640 V
+    assert 'max_amplitude = 1000 V' in str(err.value) and 'max_voltage = 640 V' in str(err.value)
+    with pytest.raises(ParameterError) as err:
+        ctl.check_drive(CONFIG, table, max_voltage=400.0)
+    assert err.value.name == 'coarse_amplitude, max_amplitude, max_voltage'
+    assert 'coarse_amplitude = 480 V, max_amplitude = 640 V' in str(err.value)
+    assert 'max_voltage = 400 V' in str(err.value)

@@ -23,12 +23,14 @@ from the simulated time at which the target was published.
 import math
 from pathlib import Path
 import re
+import subprocess
+import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.controller_node import ControllerNode
 from piezo_motor_ros.experiments import find_stall_torque, measure_step
-from piezo_motor_ros.params import load_params
+from piezo_motor_ros.params import load_params, ParameterError
 from piezo_motor_ros.sim_node import SimNode
 import pytest
 from rcl_interfaces.srv import DescribeParameters, SetParameters
@@ -327,3 +329,101 @@ def test_starts_with_the_shared_params_file(rclpy_context):
             expected.delta / expected.k_theta)
     finally:
         node.destroy_node()
+
+
+# ------------------------------------------------------------------------------ review fixes
+@pytest.mark.parametrize('name, value, needle', [
+    ('status_rate', 0, "'status_rate' = 0 is out of range: must be >= 0.1 and <= 1000 Hz"),
+    ('status_rate', -5, "'status_rate' = -5 is out of range"),
+    ('feedback_timeout', 1000, "'feedback_timeout' = 1000 is out of range: must be >= 0.01 and"
+                               ' <= 60 s'),
+    ('feedback_timeout', 0, "'feedback_timeout' = 0 is out of range"),
+    ('feedback_timeout', 'abc', "'feedback_timeout' = 'abc' is not a number"),
+    ('joint_name', '', "'joint_name' = '': must be a non-empty string"),
+    ('max_amplitude', 1000.0, "max_amplitude = 1000 V is above the motor's max_voltage = 640 V"),
+    ('coarse_duty', 0.5, 'coarse_duty = 0.5'),
+])
+def test_bad_start_up_parameters_are_refused_naming_them(rclpy_context, name, value, needle):
+    # the same checks as `ros2 param set` (integers for floating-point parameters included)
+    with pytest.raises(ParameterError) as err:
+        ControllerNode(context=rclpy_context, parameter_overrides=[Parameter(name, value=value)])
+    assert name in err.value.name
+    assert needle in str(err.value)
+
+
+@pytest.mark.parametrize('arg, needle', [
+    ('status_rate:=0', "parameter 'status_rate' = 0 is out of range: must be >= 0.1 and <= 1000 "
+                       'Hz'),
+    ('feedback_timeout:=abc', "parameter 'feedback_timeout' = 'abc' is not a number"),
+])
+def test_bad_start_up_parameters_end_the_process_with_a_fatal_message(arg, needle):
+    proc = subprocess.run(
+        [sys.executable, '-m', 'piezo_motor_ros.controller_node', '--ros-args', '-p', arg],
+        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 1, out
+    assert '[FATAL]' in out and f'bad start-up parameters: {needle}' in out
+    assert 'Traceback' not in out
+
+
+def test_coarse_drive_and_amplitude_changes_are_checked_against_the_model(rclpy_context):
+    node = ControllerNode(context=rclpy_context)
+    try:
+        def reason(**kw):
+            result = node.set_parameters_atomically([Parameter(n, value=v)
+                                                     for n, v in kw.items()])
+            return None if result.successful else result.reason
+
+        # a duty whose step table has no step, a frequency at which backward bursts go forward
+        text = reason(coarse_duty=0.5)
+        assert 'coarse_duty = 0.5' in text and 'cannot position' in text
+        assert 'rad forward' in text and 'rad backward' in text
+        text = reason(max_frequency=20000.0, coarse_frequency=5000.0)
+        assert 'coarse_frequency = 5000 Hz' in text
+        # amplitudes the driver would refuse
+        text = reason(max_amplitude=1000.0)
+        assert 'max_amplitude = 1000 V' in text and 'max_voltage = 640 V' in text
+        c = node.controller.config
+        assert (c.coarse_duty, c.coarse_frequency, c.max_amplitude) == (0.0, 1000.0, 640.0)
+        assert node.controller.estimator.table.duty == 0.0
+        # a working drive is taken, with its own step table
+        assert reason(coarse_frequency=2000.0) is None
+        assert node.controller.config.coarse_frequency == 2000.0
+        assert node.controller.estimator.table.frequency == 2000.0
+    finally:
+        node.destroy_node()
+
+
+def test_a_soft_limit_tightened_mid_move_stops_it(rig):
+    r = rig()
+    r.target.publish(Float64(data=0.3))
+    assert r.graph.spin_until(lambda: r.sim.model.state[2] > 0.02, 10.0)
+    req = SetParameters.Request(
+        parameters=[Parameter('soft_limit_upper', value=0.05).to_parameter_msg()])
+    assert r.graph.call(r.set_params, req).results[0].successful
+    assert r.graph.spin_until(lambda: r.ctl.state == ctl.ERROR, 5.0)
+    msg = r.reported(ctl.ERROR)
+    assert msg is not None and msg.level == DiagnosticStatus.ERROR
+    assert 'soft_limit_upper = 0.05 rad' in msg.message and '0.3 rad' in msg.message
+    assert r.graph.spin_until(lambda: list(r.drive.last.data) == STOP, 5.0)
+    assert r.graph.spin_until(lambda: r.sim.model.drive.mode == 'idle', 5.0)
+    assert r.sim.model.state[2] < 0.05
+
+
+def test_a_restarted_sim_node_is_a_new_time_base(rig):
+    r = rig()
+    r.go(0.005)
+    assert r.ctl.state == ctl.SETTLED
+    t_old = r.ctl.status().stamp
+    # sim_node restarts in sim time: its stamps start again from 0
+    r.graph.remove(r.sim)
+    r.sim = r.graph.add(SimNode(context=r.probe.context,
+                                parameter_overrides=overrides(**SIM_PARAMS)))
+    assert r.graph.spin_until(lambda: r.ctl.state == ctl.ERROR, 10.0)
+    msg = r.reported(ctl.ERROR)
+    assert msg is not None and 'time went back from' in msg.message
+    assert r.ctl.status().stamp < t_old
+    # the new samples are taken, and a new target works
+    r.go(0.002)
+    assert r.ctl.state == ctl.SETTLED, r.ctl.status().message
+    assert abs(r.sim.model.state[2] - 0.002) <= TOL
