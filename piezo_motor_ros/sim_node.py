@@ -32,8 +32,9 @@ publishers alike, per REP 2003 for sensor-style inputs):
 * ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion; in
   [-1, 1] N·m, the range of the ``load_torque`` parameter.
 
-Published (QoS: reliable, volatile, keep last; depths 200 for ``joint_states``, 100 for
-``vibrometer``, 10 for ``/diagnostics`` and ``/clock``; the depth and reliability of
+Published (QoS: reliable, volatile, keep last; depths 500 for ``joint_states`` (one catch-up
+burst at the highest ``publish_rate``, 10 kHz; more with a lower ``integrator.batch_rate``),
+100 for ``vibrometer``, 10 for ``/diagnostics`` and ``/clock``; the depth and reliability of
 ``joint_states`` and ``vibrometer`` can be overridden with the standard ``qos_overrides.``
 parameters, e.g. ``-p "qos_overrides./vibrometer.publisher.depth:=1000"``). To record
 everything, ``ros2 bag record`` (reliable by default when the publisher is) captures these at
@@ -143,6 +144,32 @@ _INT32_MAX = 2 ** 31 - 1
 MAX_BATCHES_PER_CALLBACK = 5
 #: Integrator failures in a row after which the motor is reset to rest.
 RESET_AFTER_FAILURES = 3
+
+#: Highest ``publish_rate`` [Hz] (the parameter's range).
+MAX_PUBLISH_RATE = 10000.0
+
+
+def joint_states_depth(batch_period):
+    """
+    Keep-last depth of ``joint_states`` that holds one callback's worst burst.
+
+    A callback that catches up publishes up to :data:`MAX_BATCHES_PER_CALLBACK` batches of
+    samples at once; a shallower history overwrites samples before a reliable subscriber has
+    them (seen at 10 kHz: 505 of 26321 messages lost with depth 200 on a loaded machine).
+
+    Parameters
+    ----------
+    batch_period : float
+        Simulated time per batch [s] (1 / ``integrator.batch_rate``).
+
+    Returns
+    -------
+    int
+        At least 200, and at least the samples of one burst at :data:`MAX_PUBLISH_RATE`.
+
+    """
+    return max(200, math.ceil(MAX_PUBLISH_RATE * batch_period * MAX_BATCHES_PER_CALLBACK))
+
 
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.BEST_EFFORT,
@@ -255,7 +282,7 @@ NODE_PARAMETERS = {p.name: p for p in (
     _p('joint_name', 'piezo_rotor', '', 'rotor joint name in joint_states; the stator is '
        '<joint_name>_stator', read_only=True),
     _p('publish_rate', 500.0, 'Hz', 'joint_states rate (one message per sample)', 0.0,
-       10000.0, min_exclusive=True),
+       MAX_PUBLISH_RATE, min_exclusive=True),
     _p('time_mode', 'wall', '', 'wall: simulated time tracks the wall clock; sim: publish '
        '/clock and run at real_time_factor', read_only=True, choices=('wall', 'sim')),
     _p('real_time_factor', 1.0, '1', 'simulated seconds per wall second in time_mode sim '
@@ -492,7 +519,8 @@ class SimNode(Node):
         self._last_error = ''
 
         qos_opts = QoSOverridingOptions.with_default_policies()
-        self._js_pub = self.create_publisher(JointState, 'joint_states', _reliable(200),
+        self._js_pub = self.create_publisher(JointState, 'joint_states',
+                                             _reliable(joint_states_depth(self._batch)),
                                              qos_overriding_options=qos_opts)
         self._vib_pub = self.create_publisher(Float64MultiArray, 'vibrometer', _reliable(100),
                                               qos_overriding_options=qos_opts)

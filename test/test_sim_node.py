@@ -17,7 +17,7 @@ import numpy as np
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.params import load_params, MotorParams, read_ros_parameters
-from piezo_motor_ros.sim_node import SimNode
+from piezo_motor_ros.sim_node import MAX_BATCHES_PER_CALLBACK, MAX_PUBLISH_RATE, SimNode
 from piezo_motor_ros.vibrometer import decode_chunks
 import pytest
 from rcl_interfaces.msg import Log
@@ -749,3 +749,17 @@ def test_installed_executable_publishes_and_exits_cleanly_on_sigint(colcon_insta
     assert 'Traceback' not in err
     assert _diagnostics(diagnostics, '/sim_node')['time_mode'] == 'wall'
     assert states.msgs[0].name == ['piezo_rotor', 'piezo_rotor_stator']
+
+
+@pytest.mark.parametrize('batch_rate, depth', [(100.0, 500), (10.0, 5000), (1000.0, 200)])
+def test_joint_states_history_holds_a_whole_catch_up_burst(rclpy_context, batch_rate, depth):
+    # a callback that catches up publishes up to MAX_BATCHES_PER_CALLBACK batches at once: at
+    # the highest publish_rate a keep-last history shallower than that overwrites samples a
+    # reliable subscriber has not yet taken
+    node = SimNode(context=rclpy_context,
+                   parameter_overrides=overrides(integrator__batch_rate=batch_rate))
+    try:
+        assert node._js_pub.qos_profile.depth == depth
+        assert depth >= MAX_PUBLISH_RATE / batch_rate * MAX_BATCHES_PER_CALLBACK
+    finally:
+        node.destroy_node()
