@@ -25,6 +25,7 @@ import datetime
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -672,18 +673,18 @@ def _spin_record(recorder, args, ros_args, output):
                 sim = SimNode()
             except (ParameterError, ParameterException) as exc:
                 sys.stderr.write(f'record: error: bad sim_node parameters: {exc}\n')
-                stop.set()
                 status = 1
             else:
                 recorder.attach(sim)
                 executor.add_node(sim)
                 namespace = namespace or sim.get_namespace()
-        namespace = namespace or '/'
-        recorder.set_custom_data('namespace', namespace)
-        rec = RecordNode(recorder, namespace, args.topics, use_sim_time=args.use_sim_time)
-        executor.add_node(rec.node)
-        sys.stderr.write(f'record: writing {output} ({args.storage}); Ctrl-C to stop\n')
-        _loop(executor, recorder, rec, sim, args, stop)
+        if status == 0:
+            namespace = namespace or '/'
+            recorder.set_custom_data('namespace', namespace)
+            rec = RecordNode(recorder, namespace, args.topics, use_sim_time=args.use_sim_time)
+            executor.add_node(rec.node)
+            sys.stderr.write(f'record: writing {output} ({args.storage}); Ctrl-C to stop\n')
+            _loop(executor, recorder, rec, sim, args, stop)
     except ExternalShutdownException:
         pass
     finally:
@@ -700,6 +701,10 @@ def _spin_record(recorder, args, ros_args, output):
         if sim is not None:
             sim.destroy_node()
         rclpy.try_shutdown()
+    if status != 0:
+        # nothing was recorded: leave no empty bag behind to be mistaken for a run
+        shutil.rmtree(output, ignore_errors=True)
+        return status
     counts = recorder.counts
     sys.stderr.write(f'record: wrote {output}: ' + (', '.join(
         f'{t} {n}' for t, n in sorted(counts.items())) or 'no messages') + '\n')

@@ -379,3 +379,14 @@ def test_recorder_refuses_an_existing_path(tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert f'--output {occupied}: exists already' in proc.stderr
     assert 'Traceback' not in proc.stderr
+
+
+def test_record_with_bad_sim_node_parameters_leaves_no_bag(tmp_path):
+    bag = tmp_path / 'bad'
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.1',
+                        '--ros-args', '-p', 'sigma0:=-1.0'],
+                       tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert 'bad sim_node parameters' in proc.stderr and 'sigma0' in proc.stderr
+    assert 'writing' not in proc.stderr
+    assert not bag.exists()
