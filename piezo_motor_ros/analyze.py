@@ -335,9 +335,15 @@ def _bag_info(path):
     storage = {'.mcap': 'mcap', '.db3': 'sqlite3'}.get(os.path.splitext(str(path))[1], '')
     custom = {}
     meta_path = os.path.join(str(path), 'metadata.yaml')
+    if os.path.isfile(str(path)):
+        # a storage file of a bag given by itself: the bag's metadata sits beside it
+        meta_path = os.path.join(os.path.dirname(str(path)), 'metadata.yaml')
     if os.path.isfile(meta_path):
         with open(meta_path, encoding='utf-8') as fh:
             info = (yaml.safe_load(fh) or {}).get('rosbag2_bagfile_information', {})
+        files = [os.path.basename(f.get('path', '')) for f in info.get('files') or []]
+        if os.path.isfile(str(path)) and os.path.basename(str(path)) not in files:
+            return storage, custom
         storage = info.get('storage_identifier', storage)
         custom = info.get('custom_data') or {}
     return storage, custom

@@ -232,3 +232,14 @@ def test_a_report_votes_only_for_a_segment_that_holds_its_window():
     assert analyze._regime_reported(data, 0, 0.446, 3.0) == 'stick-slip'
     assert analyze._regime_reported(data, 0, 1.97, 3.0) == 'slip-slip'
     assert analyze._regime_reported(data, 0, 0.0, 3.0) == 'stick-slip'
+
+
+def test_the_storage_file_alone_is_analysed_with_its_bag_metadata(built_in_bag, analysed,
+                                                                  tmp_path):
+    bag, _ = built_in_bag
+    (storage_file,) = sorted(bag.glob('*.mcap'))
+    status, _, summary = run_analyze(storage_file, tmp_path / 'out')
+    assert status == 0
+    whole = analysed[3]
+    assert summary['segments'] == whole['segments']
+    assert summary['segments'][0]['drive']['amplitude'] == 480.0
