@@ -25,6 +25,9 @@ DEFAULT_SLEW_RATE = 1e4
 
 #: Default upper bound of the drive frequency [Hz], a third of the stator resonance (59 kHz).
 DEFAULT_MAX_FREQUENCY = 20000.0
+#: Largest load torque magnitude [N·m]: ~4000 times the static friction of Table 2, far past
+#: any stall; larger values are unit slips (mN·m for N·m), not loads.
+MAX_LOAD_TORQUE = 1.0
 
 
 @dataclasses.dataclass
@@ -195,8 +198,9 @@ class MotorModel:
             value = float(value)
         except (TypeError, ValueError):
             raise ParameterError('load_torque', value, 'a finite number in N·m') from None
-        if not math.isfinite(value):
-            raise ParameterError('load_torque', value, 'a finite number in N·m')
+        allowed = f'>= {-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m'
+        if not (math.isfinite(value) and abs(value) <= MAX_LOAD_TORQUE):
+            raise ParameterError('load_torque', value, allowed)
         self._load = value
 
     @property

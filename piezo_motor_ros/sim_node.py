@@ -119,7 +119,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
 from piezo_motor_ros import fast, regime
 from piezo_motor_ros.drive import DriveCommand, DriveError, MAX_CYCLES, MIN_FREQUENCY
-from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MotorModel
+from piezo_motor_ros.model import (DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MAX_LOAD_TORQUE,
+                                   MotorModel)
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -292,7 +293,8 @@ NODE_PARAMETERS = {p.name: p for p in (
     _p('dc_slew_rate', DEFAULT_SLEW_RATE, 'V/s', 'voltage ramp rate for DC moves and stops',
        0.0, 1e9, min_exclusive=True),
     _p('load_torque', 0.0, 'N·m', 'load on the rotor at start-up, + opposes forward motion '
-       '(change it at run time on the load_torque topic)', -1.0, 1.0, read_only=True),
+       '(change it at run time on the load_torque topic)', -MAX_LOAD_TORQUE, MAX_LOAD_TORQUE,
+       read_only=True),
     _p('drive.amplitude', 0.0, 'V', 'start-up drive amplitude (<= max_voltage; 0 = idle)',
        0.0, 1e4, read_only=True),
     _p('drive.frequency', 0.0, 'Hz', 'start-up drive frequency: 0 = DC hold, else >= '

@@ -25,7 +25,7 @@ import numpy as np
 
 from piezo_motor_ros import experiments
 from piezo_motor_ros.drive import DriveCommand, DriveError
-from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, INTEGRATORS
+from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, INTEGRATORS, MAX_LOAD_TORQUE
 from piezo_motor_ros.params import (default_params, load_params, PARAMETER_SPECS,
                                     ParameterError)
 
@@ -235,8 +235,9 @@ def main(argv=None):
                                args.cycles or 0)
         command = command.validate(params.max_voltage, DEFAULT_MAX_FREQUENCY)
         duration = _window(args, command)
-        if not math.isfinite(args.load_torque):
-            raise UsageError(f'--load-torque = {args.load_torque!r}: must be finite (N·m)')
+        if not (math.isfinite(args.load_torque) and abs(args.load_torque) <= MAX_LOAD_TORQUE):
+            raise UsageError(f'--load-torque = {args.load_torque!r}: must be >= '
+                             f'{-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m')
         if args.output:
             _check_writable(args.output)
     except (UsageError, ParameterError, DriveError, OSError) as exc:

@@ -95,6 +95,8 @@ def test_csv_output(tmp_path, capsys):
      ['bogus']),
     (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--load-torque', 'nan'],
      ['--load-torque']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--load-torque', '1e300'],
+     ['--load-torque', '1e+300', '<= 1 N·m']),
     (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--params-file',
       '/nonexistent.yaml'], ['nonexistent']),
     (['--amplitude', '480', '--frequency', '0', '--cycles', '3', '--duration', '0.01'],
