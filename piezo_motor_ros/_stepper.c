@@ -547,6 +547,10 @@ static PyObject *integrate(PyObject *self, PyObject *args)
      */
     double mf_rate = 0.0, h_last = 0.0, mf_curv = 0.0, rate_prev = 0.0, gap_prev = 0.0;
     double h_next = h_prev > 0.0 ? h_prev : m.h_min;
+    /* a hint is a step of an earlier call: keep it within this call's bounds */
+    if (h_next < m.h_min) {
+        h_next = m.h_min;
+    }
     if (h_next > m.h_max) {
         h_next = m.h_max;
     }

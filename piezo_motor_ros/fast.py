@@ -32,12 +32,15 @@ measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for
 including the high-preload case that the ``torque_step`` bound is for.
 """
 
+import math
+import numbers
 import time
 
 import numpy as np
 
 from piezo_motor_ros import _stepper
 from piezo_motor_ros.integration import check_inputs, IntegrationResult
+from piezo_motor_ros.params import ParameterError
 
 #: Largest step in slip or ringing [s]. A quarter of the stator's 16.9 µs period is the bound
 #: beyond which two reversals could hide inside one step; below it, what decides is measured
@@ -57,6 +60,16 @@ DEFAULT_ETA = 0.1
 #: is 0.57 % off at friction x36 and 0.38 % at 10 kHz; within 10 % of 1e-7 s the benchmark
 #: errors stay below 0.17 %. Reversal landing still cuts steps shorter.
 DEFAULT_BRISTLE_STEP = 1e-7
+#: The default ``bristle_step`` is at most this many damper times mu / (sigma1 + B) (mu the
+#: reduced inertia of stator and rotor): 1e-7 s is 0.59 of Table 2's 0.17 µs, and a lighter
+#: rotor or a stiffer damper needs a floor that shrinks with it (with i_rotor = 1e-11 kg·m²,
+#: a damper time of 1 ns, the fixed 1e-7 s floor gave a rotor angle of the wrong sign).
+BRISTLE_STEP_PER_DAMPER_TIME = 0.6
+#: The default ``min_step`` is at most this fraction of the bristle floor (1e-9 s of 1e-7 s).
+MIN_STEP_PER_BRISTLE_STEP = 0.01
+#: Smallest ``min_step`` [s]: the core does not integrate shorter intervals (it drifts the
+#: angles across them), so a shorter step would skip the run.
+SHORTEST_STEP = 1e-12
 #: Largest change of the step-mean friction torque from one step to the next [N·m], an
 #: absolute tolerance (like an ODE solver's atol): where the bristle damper dominates the
 #: friction torque and the bristle is not saturated, the torque swings by many T_c within a
@@ -93,10 +106,122 @@ def pack_params(params):
         1.0 if p.sigma1_velocity_dependent else 0.0], dtype=np.float64)
 
 
+def damper_time(params):
+    """
+    Relaxation time of the relative velocity under the bristle damper [s].
+
+    Parameters
+    ----------
+    params : MotorParams
+        Model parameters.
+
+    Returns
+    -------
+    float
+        mu / (sigma1 + B), mu = I_p I_s / (I_p + I_s); inf without damping.
+
+    """
+    mu = params.i_stator * params.i_rotor / (params.i_stator + params.i_rotor)
+    damping = params.sigma1 + params.viscous
+    return mu / damping if damping > 0.0 else math.inf
+
+
+#: Shortest :func:`damper_time` the fast integrator takes [s]: its bristle floor is then
+#: 1e-10 s and its smallest step 1e-12 s (:data:`SHORTEST_STEP`). Table 2 has 1.7e-7 s.
+MIN_DAMPER_TIME = 1e-10 / BRISTLE_STEP_PER_DAMPER_TIME
+
+
+def check_params(params):
+    """
+    Refuse model parameters the fast integrator cannot step accurately.
+
+    Parameters
+    ----------
+    params : MotorParams
+        Model parameters.
+
+    Raises
+    ------
+    ParameterError
+        If :func:`damper_time` is below :data:`MIN_DAMPER_TIME` (a very light rotor or stator,
+        or a very stiff damper); the reference integrator still takes them.
+
+    """
+    tau = damper_time(params)
+    if tau < MIN_DAMPER_TIME:
+        names = 'i_stator, i_rotor, sigma1, viscous'
+        values = (params.i_stator, params.i_rotor, params.sigma1, params.viscous)
+        allowed = (f'a damper time mu / (sigma1 + viscous) >= {MIN_DAMPER_TIME:.3g} s for the '
+                   'fast integrator (use the reference integrator below it)')
+        raise ParameterError(names, values, allowed,
+                             f'parameters {names} = {values} give a damper time of {tau:.3g} s, '
+                             f'below what the fast integrator steps: must give {allowed}')
+
+
+def _positive(name, value, unit):
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) \
+            or not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f'step control {name} = {value!r} is invalid: must be a finite '
+                         f'number > 0{unit}')
+    return float(value)
+
+
+def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
+                  stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, bristle_step=None,
+                  torque_step=DEFAULT_TORQUE_STEP):
+    """
+    Validate the step controls of :func:`integrate` and fill in the defaults that depend on them.
+
+    Parameters
+    ----------
+    params : MotorParams
+        Model parameters (the defaults of ``bristle_step`` and ``min_step`` scale with
+        :func:`damper_time`).
+    max_step, min_step, stick_step, eta, bristle_step, torque_step
+        As in :func:`integrate`; None takes the default.
+
+    Returns
+    -------
+    dict
+        The six controls, validated.
+
+    Raises
+    ------
+    ValueError
+        Naming the control, its value and the allowed range.
+
+    """
+    check_params(params)
+    max_step = _positive('max_step', max_step, ' s')
+    stick_step = _positive('stick_step', stick_step, ' s')
+    eta = _positive('eta', eta, ' (a fraction of T_c / sigma0)')
+    torque_step = _positive('torque_step', torque_step, ' N·m')
+    if stick_step < max_step:
+        raise ValueError(f'step control stick_step = {stick_step!r} s is invalid: must be >= '
+                         f'max_step = {max_step!r} s')
+    floor = min(DEFAULT_BRISTLE_STEP, BRISTLE_STEP_PER_DAMPER_TIME * damper_time(params))
+    if min_step is None:
+        min_step = min(DEFAULT_MIN_STEP, max(SHORTEST_STEP, MIN_STEP_PER_BRISTLE_STEP * floor),
+                       max_step)
+    min_step = _positive('min_step', min_step, ' s')
+    if not SHORTEST_STEP <= min_step <= max_step:
+        raise ValueError(f'step control min_step = {min_step!r} s is invalid: must be >= '
+                         f'{SHORTEST_STEP:g} s and <= max_step = {max_step!r} s')
+    if bristle_step is None:
+        # the default follows the other bounds (a max_step below it caps it)
+        bristle_step = min(max(floor, min_step), max_step)
+    bristle_step = _positive('bristle_step', bristle_step, ' s')
+    if not min_step <= bristle_step <= max_step:
+        raise ValueError(f'step control bristle_step = {bristle_step!r} s is invalid: must be '
+                         f'>= min_step = {min_step!r} s and <= max_step = {max_step!r} s')
+    return {'max_step': max_step, 'min_step': min_step, 'stick_step': stick_step, 'eta': eta,
+            'bristle_step': bristle_step, 'torque_step': torque_step}
+
+
 def integrate(params, state, segments, sample_times, load_torque=0.0, *,
-              max_step=DEFAULT_MAX_STEP, min_step=DEFAULT_MIN_STEP,
+              max_step=DEFAULT_MAX_STEP, min_step=None,
               stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, second_order=True,
-              bristle_step=DEFAULT_BRISTLE_STEP, torque_step=DEFAULT_TORQUE_STEP, hint=None):
+              bristle_step=None, torque_step=DEFAULT_TORQUE_STEP, hint=None):
     """
     Integrate the motor over drive segments with the compiled fast scheme.
 
@@ -114,14 +239,18 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     load_torque : float
         Load on the rotor [N·m], positive opposes forward motion.
     max_step, min_step, stick_step : float
-        Step-size bounds [s], see the module notes; ``min_step <= max_step <= stick_step``.
+        Step-size bounds [s], see the module notes;
+        ``1e-12 <= min_step <= max_step <= stick_step``. The default ``min_step`` is
+        :data:`DEFAULT_MIN_STEP`, or less for a short :func:`damper_time`.
     eta : float
         Largest bristle change per step relative to T_c / sigma0 (> 0).
     second_order : bool
         Apply the Simpson correction of the bristle's time integrals (default; False gives the
         plain first-order scheme, for comparison).
-    bristle_step : float
-        Shortest step the bristle and torque bounds may ask for [s], clipped into
+    bristle_step : float, optional
+        Shortest step the bristle and torque bounds may ask for [s], in
+        [min_step, max_step]. Default: :data:`DEFAULT_BRISTLE_STEP`, or
+        :data:`BRISTLE_STEP_PER_DAMPER_TIME` damper times where that is shorter, limited to
         [min_step, max_step].
     torque_step : float
         Largest change of the step-mean friction torque from one step to the next [N·m]
@@ -141,13 +270,14 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     Raises
     ------
     ValueError
-        For malformed inputs or step controls.
+        For malformed inputs or step controls (naming them).
     FloatingPointError
         If the state became non-finite (the input state is left untouched).
 
     """
     state, segments, sample_times, load_torque = check_inputs(
         state, segments, sample_times, load_torque)
+    c = step_controls(params, max_step, min_step, stick_step, eta, bristle_step, torque_step)
     start = time.perf_counter()
     samples = np.empty((sample_times.size, 7), dtype=np.float64)
     y = state.copy()
@@ -164,9 +294,9 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     out = np.empty((rest.size, 7), dtype=np.float64)
     m_prev = float(hint.get('friction_torque', 0.0)) if hint else 0.0
     h_prev = float(hint.get('next_step', 0.0)) if hint else 0.0
-    bristle_step = min(max(bristle_step, min_step), max_step)
-    controls = np.array([max_step, min_step, stick_step, eta, 1.0 if second_order else 0.0,
-                         bristle_step, torque_step], dtype=np.float64)
+    controls = np.array([c['max_step'], c['min_step'], c['stick_step'], c['eta'],
+                         1.0 if second_order else 0.0, c['bristle_step'], c['torque_step']],
+                        dtype=np.float64)
     counters = _stepper.integrate(
         pack_params(params), controls, y, np.ascontiguousarray(segments).reshape(-1), rest,
         out, load_torque, m_prev, h_prev)

@@ -111,6 +111,8 @@ class MotorModel:
         if not isinstance(self._params, MotorParams):
             raise TypeError('params must be a MotorParams')
         self._integrator = integrator
+        if integrator == 'fast':
+            fast.check_params(self._params)
         self.max_step = max_step
         self.torque_step = torque_step
         self._drive = Drive(slew_rate=slew_rate, max_voltage=self._params.max_voltage,
@@ -133,6 +135,8 @@ class MotorModel:
     def params(self, params):
         if not isinstance(params, MotorParams):
             raise TypeError('params must be a MotorParams')
+        if self._integrator == 'fast':
+            fast.check_params(params)
         active = self._drive.active
         if active is not None and active.amplitude > params.max_voltage:
             raise ParameterError('max_voltage', params.max_voltage,
@@ -298,6 +302,12 @@ class MotorModel:
                                f'time {t_start!r} s (the drive was advanced outside the '
                                'model): reset the model')
         times = np.array([t_end] if sample_times is None else sample_times, dtype=np.float64)
+        # checked here too: an advance of zero length builds no segments, and the backends'
+        # own checks would never see the samples
+        if times.ndim != 1 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0.0) \
+                or (times.size and (times[0] < t_start or times[-1] > t_end)):
+            raise ValueError(f'sample_times must be a non-decreasing 1-D array of finite times '
+                             f'in [{t_start!r}, {t_end!r}] s')
         # the drive clock moves with the segments, and the drive can fail part-way through
         # the window: snapshot it first, so that any failure below leaves the whole model as
         # it was and the next advance starts from a consistent drive and physics

@@ -818,6 +818,7 @@ class SimNode(Node):
         if model_changes:
             try:
                 params = self._model.params.replace(**model_changes)
+                fast.check_params(params)
             except ParameterError as error:
                 return str(error), None, None
             drive = self._model.drive

@@ -7,6 +7,7 @@ test_reference.py), so a difference is the fast scheme's error.
 """
 
 import math
+import re
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -14,7 +15,7 @@ from piezo_motor_ros import fast, paper, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import COL_THETA_S
 from piezo_motor_ros.model import MotorModel
-from piezo_motor_ros.params import MotorParams
+from piezo_motor_ros.params import MotorParams, ParameterError
 import pytest
 
 #: The issue's accuracy requirement on the final rotor angle.
@@ -208,7 +209,7 @@ def test_bad_inputs_name_the_argument():
         fast.integrate(params, [0.0, math.nan, 0, 0, 0], segments, [0.005])
     with pytest.raises(ValueError, match='sample_times'):
         fast.integrate(params, np.zeros(5), segments, [0.01])
-    with pytest.raises(ValueError, match='h_min <= h_max'):
+    with pytest.raises(ValueError, match='min_step = 1e-08 s is invalid: .* <= max_step'):
         fast.integrate(params, np.zeros(5), segments, [0.005], max_step=1e-9, min_step=1e-8)
     with pytest.raises(ValueError, match='torque_step'):
         fast.integrate(params, np.zeros(5), segments, [0.005], torque_step=0.0)
@@ -225,6 +226,17 @@ def test_failed_call_leaves_model_unchanged():
         model.advance(0.002, [0.0025])
     assert model.time == time
     assert_allclose(model.state, state, rtol=0, atol=0)
+
+
+@pytest.mark.parametrize('times', [[0.0015], [0.0005], [math.nan], [0.001, 0.001 - 1e-9],
+                                   [[0.001]]])
+def test_an_advance_of_zero_length_checks_its_samples(times):
+    model = MotorModel()
+    model.command(DriveCommand(480.0, 100.0))
+    model.advance(0.001)
+    with pytest.raises(ValueError, match='sample_times'):
+        model.advance(0.001, times)
+    assert model.advance(0.001, [0.001]).t.tolist() == [0.001]
 
 
 def test_advances_by_a_few_ulps():
@@ -262,3 +274,53 @@ def test_model_passes_torque_step_and_checks_it():
         with pytest.raises(ValueError, match='torque_step'):
             model.torque_step = bad
     assert model.torque_step == fast.DEFAULT_TORQUE_STEP
+
+
+@pytest.mark.parametrize('changes', [{'i_rotor': 1e-11}, {'i_rotor': 3e-12},
+                                     {'sigma1': 0.1, 'i_rotor': 1e-10}])
+def test_a_light_rotor_or_stiff_damper_follows_the_reference(changes):
+    # the bristle floor scales with the damper time mu / sigma1: a fixed 1e-7 s floor (0.59 of
+    # Table 2's 0.17 us) gave -175 % with i_rotor = 1e-11, a damper time of 1 ns
+    params = MotorParams(**changes)
+    segments = sawtooth(480.0, 1000.0, 2)
+    ref = reference.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
+    res = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
+    assert_allclose(res.samples[0, COL_THETA_S], ref.samples[0, COL_THETA_S], rtol=1e-3)
+
+
+def test_a_damper_too_fast_to_step_is_refused_naming_the_parameters():
+    params = MotorParams(i_rotor=1e-12)
+    with pytest.raises(ParameterError, match='i_rotor.*damper time of 1e-10 s'):
+        fast.integrate(params, np.zeros(5), sawtooth(480.0, 1000.0, 1), [1e-3])
+    with pytest.raises(ParameterError, match='damper time'):
+        MotorModel(params)
+    model = MotorModel(params, integrator='reference')
+    with pytest.raises(ParameterError, match='damper time'):
+        MotorModel().params = params
+    assert model.params.i_rotor == 1e-12
+
+
+@pytest.mark.parametrize('controls, words', [
+    ({'min_step': 5e-13}, 'min_step = 5e-13 s is invalid: must be >= 1e-12 s'),
+    ({'max_step': math.inf}, 'max_step = inf is invalid: must be a finite number > 0'),
+    ({'stick_step': math.inf}, 'stick_step = inf is invalid'),
+    ({'eta': math.inf}, 'eta = inf is invalid'),
+    ({'torque_step': math.nan}, 'torque_step = nan is invalid'),
+    ({'bristle_step': 0.0}, 'bristle_step = 0.0 is invalid'),
+    ({'bristle_step': 1e-5}, 'bristle_step = 1e-05 s is invalid: must be >= min_step'),
+    ({'max_step': '1e-6'}, "max_step = '1e-6' is invalid"),
+    ({'stick_step': 1e-6}, 'stick_step = 1e-06 s is invalid: must be >= max_step'),
+])
+def test_bad_step_controls_are_named_not_clamped(controls, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        fast.integrate(MotorParams(), np.zeros(5), sawtooth(480.0, 1000.0, 1), [1e-3],
+                       **controls)
+
+
+def test_a_hint_shorter_than_the_smallest_step_still_integrates():
+    segments = sawtooth(480.0, 1000.0, 1)
+    plain = fast.integrate(MotorParams(), np.zeros(5), segments, [1e-3])
+    hinted = fast.integrate(MotorParams(), np.zeros(5), segments, [1e-3],
+                            hint={'next_step': 1e-13, 'friction_torque': 0.0})
+    assert hinted.stats['steps'] > 100
+    assert_allclose(hinted.samples[0, COL_THETA_S], plain.samples[0, COL_THETA_S], rtol=1e-3)

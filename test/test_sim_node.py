@@ -624,7 +624,11 @@ def test_parameter_sets_are_applied_atomically(graph):
     assert (node.model.params.t_static, node.model.params.t_coulomb) == (3.5e-4, 3e-4)
     result = node.set_parameters([Parameter('k_theta', value=2e6)])[0]
     assert not result.successful and '342' not in result.reason and 'k_theta' in result.reason
-    assert node.counts['parameters_rejected'] == 2
+    # a rotor too light for the fast integrator's steps is refused up front, not per batch
+    result = node.set_parameters([Parameter('i_rotor', value=1e-12)])[0]
+    assert not result.successful and 'damper time' in result.reason
+    assert node.model.params == MotorParams(t_static=3.5e-4, t_coulomb=3e-4)
+    assert node.counts['parameters_rejected'] == 3
     assert node.counts['parameters_accepted'] == 1
     # the joint-state rate changes on the fly (an int is fine for a double parameter)
     assert node.set_parameters([Parameter('publish_rate', value=250)])[0].successful
