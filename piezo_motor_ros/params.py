@@ -219,7 +219,8 @@ class MotorParams:
     ------
     ParameterError
         On construction, if any value is missing, of the wrong type, non-finite or out of
-        range, or if t_coulomb > t_static.
+        range, if t_coulomb > t_static, or if the stator is not underdamped
+        (c_theta >= 2 sqrt(k_theta i_stator)).
 
     """
 
@@ -248,6 +249,16 @@ class MotorParams:
                 't_coulomb <= t_static',
                 f"parameters 't_coulomb' = {self.t_coulomb!r} and 't_static' = "
                 f'{self.t_static!r} are inconsistent: must be t_coulomb <= t_static (N·m)')
+        critical = 2.0 * math.sqrt(self.k_theta * self.i_stator)
+        if not self.c_theta < critical:
+            # an overdamped tube does not ring, and the fast core's closed-form stator (a
+            # damped oscillator) does not exist for it
+            raise ParameterError(
+                'c_theta, k_theta, i_stator', (self.c_theta, self.k_theta, self.i_stator),
+                'c_theta < 2 sqrt(k_theta i_stator)',
+                f"parameter 'c_theta' = {self.c_theta!r} is too large for 'k_theta' = "
+                f"{self.k_theta!r} and 'i_stator' = {self.i_stator!r}: the stator must be "
+                f'underdamped, c_theta < 2 sqrt(k_theta i_stator) = {critical:.4g} N·m·s/rad')
 
     @classmethod
     def from_mapping(cls, mapping, base=None):

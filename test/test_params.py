@@ -150,6 +150,15 @@ def test_replace_validates_and_rejects_unknown_names():
         p.sigma1 = 0.5
 
 
+def test_an_overdamped_stator_is_refused_naming_the_three_fields():
+    critical = 2.0 * math.sqrt(342.7 * 2.5e-9)
+    assert MotorParams(c_theta=0.999 * critical).c_theta == 0.999 * critical
+    with pytest.raises(ParameterError, match="'c_theta' = 0.1 is too large") as info:
+        MotorParams(c_theta=0.1)
+    assert info.value.name == 'c_theta, k_theta, i_stator'
+    assert f'{critical:.4g}' in str(info.value)
+
+
 def test_load_params_picks_model_keys_ignores_node_keys_and_accepts_ints(tmp_path):
     body = {**TABLE_2, 'sigma0': 1000, 'max_voltage': 600, 'joint_name': 'j',
             'publish_rate': 100, 'use_sim_time': True, 'drive': {'amplitude': 1.0},
