@@ -458,7 +458,8 @@ class ControllerNode(Node):
 
 def main(args=None):
     """
-    Run the node until SIGINT or shutdown (exit status 0), 1 on bad start-up parameters.
+    Run the node until SIGINT or shutdown (exit status 0); 1 on bad start-up parameters, 2 on
+    ROS arguments that rcl refuses (e.g. a ``--params-file`` it cannot read).
 
     Parameters
     ----------
@@ -478,8 +479,14 @@ def main(args=None):
                     'target, joint_command and joint_states, publishes drive, ~/status and '
                     '/diagnostics; service ~/stop.',
         epilog=__doc__.split('Interfaces')[0].split('\n', 2)[2])
-    parser.parse_args(remove_ros_args(args=argv)[1:])
-    rclpy.init(args=argv)
+    try:
+        # rcl parses the ROS arguments (and a --params-file) in both calls, and refuses them
+        # with a RuntimeError, e.g. for a file it cannot open
+        parser.parse_args(remove_ros_args(args=argv)[1:])
+        rclpy.init(args=argv)
+    except RuntimeError as error:
+        sys.stderr.write(f'controller_node: error: bad ROS arguments: {error}\n')
+        return 2
     try:
         node = ControllerNode()
     except (ParameterError, ParameterException) as error:

@@ -656,7 +656,16 @@ def _spin_record(recorder, args, ros_args, output):
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
     stop = threading.Event()
-    rclpy.init(args=['record'] + ros_args, signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=['record'] + ros_args,
+                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
+    except RuntimeError as error:
+        # rcl refuses the ROS arguments (e.g. a --params-file it cannot open or parse): the bag
+        # made for this run holds nothing
+        recorder.close()
+        shutil.rmtree(output, ignore_errors=True)
+        sys.stderr.write(f'record: error: bad ROS arguments: {error}\n')
+        return 2
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     executor = SingleThreadedExecutor()

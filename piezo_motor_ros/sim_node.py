@@ -964,7 +964,8 @@ def _parser():
 
 def main(args=None):
     """
-    Run the node until SIGINT or shutdown (exit status 0), 1 on bad start-up parameters.
+    Run the node until SIGINT or shutdown (exit status 0); 1 on bad start-up parameters, 2 on
+    ROS arguments that rcl refuses (e.g. a ``--params-file`` it cannot read).
 
     Parameters
     ----------
@@ -978,8 +979,14 @@ def main(args=None):
 
     """
     argv = sys.argv if args is None else list(args)
-    _parser().parse_args(remove_ros_args(args=argv)[1:])
-    rclpy.init(args=argv)
+    try:
+        # rcl parses the ROS arguments (and a --params-file) in both calls, and refuses them
+        # with a RuntimeError, e.g. for a file it cannot open
+        _parser().parse_args(remove_ros_args(args=argv)[1:])
+        rclpy.init(args=argv)
+    except RuntimeError as error:
+        sys.stderr.write(f'sim_node: error: bad ROS arguments: {error}\n')
+        return 2
     try:
         node = SimNode()
     except (ParameterError, ParameterException) as error:

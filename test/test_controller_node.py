@@ -427,3 +427,15 @@ def test_a_restarted_sim_node_is_a_new_time_base(rig):
     r.go(0.002)
     assert r.ctl.state == ctl.SETTLED, r.ctl.status().message
     assert abs(r.sim.model.state[2] - 0.002) <= TOL
+
+
+@pytest.mark.parametrize('module', ['piezo_motor_ros.controller_node', 'piezo_motor_ros.sim_node'])
+def test_a_params_file_rcl_cannot_open_exits_2_with_a_message(module, tmp_path):
+    missing = tmp_path / 'missing.yaml'
+    proc = subprocess.run(
+        [sys.executable, '-m', module, '--ros-args', '--params-file', str(missing)],
+        stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    assert 'error: bad ROS arguments' in out and str(missing) in out
+    assert 'Traceback' not in out

@@ -390,3 +390,13 @@ def test_record_with_bad_sim_node_parameters_leaves_no_bag(tmp_path):
     assert 'bad sim_node parameters' in proc.stderr and 'sigma0' in proc.stderr
     assert 'writing' not in proc.stderr
     assert not bag.exists()
+
+
+def test_record_with_a_params_file_rcl_cannot_open_leaves_no_bag(tmp_path):
+    bag = tmp_path / 'nofile'
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.1',
+                        '--ros-args', '--params-file', str(tmp_path / 'missing.yaml')], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert 'record: error: bad ROS arguments' in proc.stderr
+    assert 'Traceback' not in proc.stderr
+    assert not bag.exists()
