@@ -458,8 +458,10 @@ class ControllerNode(Node):
 
 def main(args=None):
     """
-    Run the node until SIGINT or shutdown (exit status 0); 1 on bad start-up parameters, 2 on
-    ROS arguments that rcl refuses (e.g. a ``--params-file`` it cannot read).
+    Run the node until SIGINT or shutdown.
+
+    The exit status is 0 then, 1 on bad start-up parameters, and 2 on ROS arguments that rcl
+    refuses (e.g. a ``--params-file`` it cannot read).
 
     Parameters
     ----------
