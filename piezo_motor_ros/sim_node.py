@@ -143,6 +143,8 @@ _NS_PER_S = 1_000_000_000
 _INT32_MAX = 2 ** 31 - 1
 #: Longest advance of one wall-mode timer callback, in batch periods.
 MAX_BATCHES_PER_CALLBACK = 5
+#: How long the lag must stay over its limit before a warning is logged [s of wall time].
+LAG_WARN_AFTER = 0.5
 #: Integrator failures in a row after which the motor is reset to rest.
 RESET_AFTER_FAILURES = 3
 
@@ -505,6 +507,8 @@ class SimNode(Node):
         self._pace_mono = None
         self._pace_sim = 0.0
         self._lag = 0.0
+        # (wall, simulated) time when the lag last went over its limit, None while in time
+        self._behind_since = None
         self._failures_in_row = 0
 
         self._counts = dict.fromkeys(
@@ -609,11 +613,24 @@ class SimNode(Node):
         cost = time.monotonic() - start
         if self._tick_period > 0.0 and cost > self._tick_period:
             self._counts['overruns'] += 1
-        if self._lag > self._lag_limit():
+        self._warn_if_behind(start)
+
+    def _warn_if_behind(self, now):
+        # Only a lag that lasts is worth a warning: the first callbacks of a run pay one-time
+        # costs (38 ms here) and catch up at once, and a warning at every start would teach
+        # users to ignore it. The rate quoted is the one achieved while behind.
+        if self._lag <= self._lag_limit():
+            self._behind_since = None
+            return
+        if self._behind_since is None:
+            self._behind_since = (now, self._model.time)
+            return
+        wall, sim = now - self._behind_since[0], self._model.time - self._behind_since[1]
+        if wall >= LAG_WARN_AFTER:
             self.get_logger().warn(
                 f'the simulation is {self._lag:.3f} s behind wall time (achieved real-time '
-                f'factor {self._rtf:.2f}); samples keep their true simulated stamps',
-                throttle_duration_sec=5.0)
+                f'factor {sim / wall:.2f} over the last {wall:.1f} s); samples keep their true '
+                'simulated stamps', throttle_duration_sec=5.0)
 
     def _tick_wall(self, start):
         if self._mono0 is None:

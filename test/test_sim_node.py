@@ -767,3 +767,26 @@ def test_joint_states_history_holds_a_whole_catch_up_burst(rclpy_context, batch_
         assert depth >= MAX_PUBLISH_RATE / batch_rate * MAX_BATCHES_PER_CALLBACK
     finally:
         node.destroy_node()
+
+
+def test_only_a_lasting_lag_is_warned_with_the_rate_achieved(graph):
+    probe = _probe(graph)
+    logs = Recorder(probe, Log, '/rosout')
+    # wall time, idle: the start-up callbacks catch up at once, no warning
+    idle = _sim_node(graph, 'idle', **LIGHT_VIB)
+
+    def lag_warnings(node_namespace):
+        return [m.msg for m in list(logs.msgs) if m.name == f'{node_namespace}.sim_node'
+                and m.msg.startswith('the simulation is')]
+
+    assert graph.spin_until(lambda: idle.model.time > 1.5, 30.0)
+    assert not lag_warnings('idle')
+    # 1000x real time at 4 kHz is out of reach: a lasting lag, warned with the rate achieved
+    fast_sim = _sim_node(graph, 'fast', time_mode='sim', real_time_factor=1000.0,
+                         drive__amplitude=640.0, drive__frequency=4000.0, **LIGHT_VIB)
+    assert graph.spin_until(lambda: lag_warnings('fast'), 30.0)
+    text = lag_warnings('fast')[0]
+    rate = float(text.split('achieved real-time factor ')[1].split()[0])
+    assert 0.1 < rate < 100.0, text
+    assert 'over the last 0.' in text, text
+    assert fast_sim.model.time > 0.0 and not lag_warnings('idle')
