@@ -640,8 +640,8 @@ def _regime_reported(data, t0_ns, t_start, t_end):
             continue
         for values in statuses.values():
             regime = values.get('regime')
-            # a window that saw no ramp says 'idle': no vote
-            if regime and regime != 'idle':
+            # a window that saw no ramp says 'idle', one without counters 'unknown': no vote
+            if regime and regime not in ('idle', 'unknown'):
                 votes[regime] = votes.get(regime, 0) + 1
     return max(votes, key=votes.get) if votes else None
 

@@ -7,13 +7,14 @@ each of them measures a "step" or a "stall" the same way.
 
 import dataclasses
 import math
+import numbers
 import time
 
 import numpy as np
 
 from piezo_motor_ros import regime as regime_mod
 from piezo_motor_ros.drive import DriveCommand
-from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.model import MAX_LOAD_TORQUE, MotorModel
 from piezo_motor_ros.params import default_params
 
 #: Simulated time advanced per call into the model in long runs [s]: bounds memory and lets
@@ -22,6 +23,60 @@ CHUNK = 0.02
 #: The same for the reference integrator, which runs at ~0.005x real time: 0.02 s of it would
 #: be several seconds without a word of progress.
 REFERENCE_CHUNK = 1e-3
+#: Most cycles (measured plus skipped) of one step measurement: one sample a cycle is kept, so
+#: this bounds the arrays to tens of MB; it is already hours of simulation at 100 Hz.
+MAX_MEASURED_CYCLES = 10 ** 6
+
+
+class ExperimentError(ValueError):
+    """
+    An invalid argument of an experiment.
+
+    Attributes
+    ----------
+    name : str
+        The argument.
+    value : object
+        Its value.
+    allowed : str
+        Description of the allowed values.
+
+    """
+
+    def __init__(self, name, value, allowed, message=None):
+        self.name = name
+        self.value = value
+        self.allowed = allowed
+        if message is None:
+            message = f'{name} = {value!r} is invalid: must be {allowed}'
+        super().__init__(message)
+
+
+def _real(name, value, allowed):
+    """Return ``value`` as a finite float, or raise ExperimentError naming it."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ExperimentError(name, value, allowed,
+                              f'{name} = {value!r} has the wrong type {type(value).__name__}: '
+                              f'must be a number {allowed}')
+    try:
+        result = float(value)
+    except OverflowError:
+        # an int too large for a float: not finite for any purpose here
+        result = math.inf
+    if not math.isfinite(result):
+        raise ExperimentError(name, value, allowed)
+    return result
+
+
+def _count(name, value, minimum, maximum, why=''):
+    """Return ``value`` as an int in [minimum, maximum], or raise ExperimentError naming it."""
+    allowed = f'an integer >= {minimum} and <= {maximum}{why}'
+    # integral floats (10.0, e.g. from YAML) are whole counts, as DriveCommand.cycles accepts
+    # them; anything else would be cut to an integer without a word
+    number = _real(name, value, allowed)
+    if number != int(number) or not minimum <= number <= maximum:
+        raise ExperimentError(name, value, allowed)
+    return int(number)
 
 
 @dataclasses.dataclass
@@ -38,9 +93,9 @@ class Run:
     wall_time : float
         Wall-clock time of the integration [s].
     regime : str
-        ``'stick-slip'``, ``'slip-slip'`` or ``'idle'``.
+        ``'stick-slip'``, ``'slip-slip'``, ``'idle'`` or ``'unknown'`` (see :func:`run`).
     stuck_fraction : float
-        Fraction of the drive's ramp time with the rotor stuck (NaN if not counted).
+        Fraction of the drive's ramp time with the rotor stuck (NaN if not known).
     stats : dict
         Summed backend counters.
 
@@ -70,6 +125,52 @@ class Run:
         return self.duration / self.wall_time if self.wall_time > 0 else math.inf
 
 
+def _model(command, params, integrator, load_torque, model_options):
+    """Build the model of a run with the drive applied: every argument checked, nothing run."""
+    model = MotorModel(params, integrator=integrator, **(model_options or {}))
+    model.load_torque = load_torque
+    return model, model.command(command)
+
+
+def _check_sample_times(sample_times, duration):
+    """Return the sample times as float64, or raise ExperimentError naming the bad one."""
+    allowed = f'a non-empty, non-decreasing sequence of times >= 0 and <= {duration!r} s'
+    try:
+        times = np.asarray(sample_times, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ExperimentError('sample_times', sample_times, allowed,
+                              f'sample_times = {sample_times!r} are not numbers: must be '
+                              f'{allowed}') from None
+    if times.ndim != 1 or times.size == 0:
+        raise ExperimentError('sample_times', sample_times, allowed,
+                              f'sample_times of shape {times.shape} are invalid: must be '
+                              f'{allowed}')
+    # NaN fails both tests, so it is reported as out of range
+    bad = np.flatnonzero(~((times >= 0.0) & (times <= duration)))
+    if bad.size:
+        i = int(bad[0])
+        raise ExperimentError('sample_times', sample_times, allowed,
+                              f'sample_times[{i}] = {times[i]!r} s is out of range: must be '
+                              f'{allowed} (the run ends at duration)')
+    falls = np.flatnonzero(np.diff(times) < 0.0)
+    if falls.size:
+        i = int(falls[0]) + 1
+        raise ExperimentError('sample_times', sample_times, allowed,
+                              f'sample_times[{i}] = {times[i]!r} s is before sample_times'
+                              f'[{i - 1}] = {times[i - 1]!r} s: must be {allowed}')
+    return times
+
+
+def _drive_time_scale(command, slew_rate):
+    """Return the time scale [s] to resolve a drive's stick phases against (inf: no ramp)."""
+    if command.amplitude == 0.0:
+        return math.inf
+    if command.frequency > 0.0:
+        return 1.0 / command.frequency
+    # a DC move: its one ramp, from 0 V at the slew rate
+    return command.amplitude / slew_rate
+
+
 def run(command, duration, sample_times=None, params=None, integrator='fast', load_torque=0.0,
         progress=None, model_options=None):
     """
@@ -80,9 +181,10 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     command : DriveCommand
         The drive, applied at t = 0 (0 V at the start of a period).
     duration : float
-        Simulated time [s], > 0.
+        Simulated time [s], finite and > 0.
     sample_times : array_like, optional
-        Sample times in [0, duration] [s]; default: 2001 equally spaced samples.
+        Non-empty, non-decreasing sample times in [0, duration] [s]; default: 2001 equally
+        spaced samples.
     params : MotorParams, optional
         Model parameters (default Table 2).
     integrator : str
@@ -97,19 +199,31 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     Returns
     -------
     Run
-        The sampled run.
+        The sampled run. With the fast integrator the regime and stuck fraction come from its
+        exact counters. The reference has none: they are estimated from the samples when
+        these resolve the stick phases (:func:`regime.resolves_stick_phases`, at least
+        :data:`regime.MIN_SAMPLES_PER_PERIOD` samples per drive period over the whole run),
+        else the regime is ``'unknown'`` and the stuck fraction NaN.
+
+    Raises
+    ------
+    ExperimentError
+        If ``duration`` or ``sample_times`` is invalid.
+    DriveError, ParameterError, ValueError, TypeError
+        If the command, the load, the integrator or a model option is invalid; all checked
+        before anything is simulated.
 
     """
-    duration = float(duration)
-    if not (math.isfinite(duration) and duration > 0.0):
-        raise ValueError(f'duration = {duration!r} s must be finite and > 0')
+    duration = _real('duration', duration, 'finite and > 0 [s]')
+    if not duration > 0.0:
+        raise ExperimentError('duration', duration, 'finite and > 0 [s]')
     params = default_params() if params is None else params
-    model = MotorModel(params, integrator=integrator, **(model_options or {}))
-    model.load_torque = load_torque
-    model.command(command)
+    model, applied = _model(command, params, integrator, load_torque, model_options)
     if sample_times is None:
         sample_times = np.linspace(0.0, duration, 2001)
-    sample_times = np.asarray(sample_times, dtype=np.float64)
+    # every sample checked here: the chunks below take the samples up to each chunk's end,
+    # so any past `duration` would be dropped without a word
+    sample_times = _check_sample_times(sample_times, duration)
     pieces = []
     stuck = ramp = 0.0
     totals = {}
@@ -140,9 +254,15 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
         name = regime_mod.classify(stuck, ramp)
         fraction = stuck / ramp if ramp > 0 else math.nan
     else:
-        voltage, wp, ws = cat('voltage'), cat('omega_stator'), cat('omega_rotor')
-        s, r = regime_mod.stuck_fraction_from_samples(voltage, wp, ws,
-                                                      params.stribeck_velocity)
+        scale = _drive_time_scale(applied, model.drive.slew_rate)
+        if regime_mod.resolves_stick_phases(sample_times, 0.0, duration, scale):
+            s, r = regime_mod.stuck_fraction_from_samples(
+                cat('voltage'), cat('omega_stator'), cat('omega_rotor'),
+                params.stribeck_velocity, cat('t'))
+        else:
+            # too sparse (period starts only, say): any fraction would be an artefact of
+            # where the samples fall, e.g. 1.0 for measure_step where the truth is 0.63
+            s = r = math.nan
         name = regime_mod.classify(s, r)
         fraction = s / r if r > 0 else math.nan
     return Run(cat('t'), cat('voltage'), cat('theta_stator'), cat('omega_stator'),
@@ -164,7 +284,7 @@ class StepMeasurement:
     spread : float
         Standard deviation of ``steps`` [rad].
     regime : str
-        Regime of the run.
+        Regime of the run (``'unknown'`` with the reference integrator, see :func:`run`).
     run : Run
         The underlying run (period-start samples only).
 
@@ -183,22 +303,25 @@ def measure_step(amplitude, frequency, duty=0.0, direction=1, cycles=10, skip=2,
     Measure the mean net advance per cycle of a continuous sawtooth drive.
 
     The rotor angle is sampled at every period start k/f; the first ``skip`` cycles (the
-    start-up from rest) are left out of the mean.
+    start-up from rest) are left out of the mean. One sample a period cannot resolve the
+    stick phases, so with the reference integrator (no counters) the regime is
+    ``'unknown'``; :func:`run` with dense samples estimates it.
 
     Parameters
     ----------
     amplitude : float
-        [V].
+        [V], in [0, max_voltage].
     frequency : float
-        [Hz], > 0.
+        [Hz], a sawtooth frequency: >= :data:`drive.MIN_FREQUENCY` and <= the model's
+        ``max_frequency`` (0, a DC hold, has no cycles).
     duty : float
-        Fraction of the period taken by the fall.
+        Fraction of the period taken by the fall, in [0, 1].
     direction : int
         +1 or -1.
     cycles : int
-        Cycles measured after the skipped ones.
+        Cycles measured after the skipped ones, >= 1.
     skip : int
-        Cycles left out at the start.
+        Cycles left out at the start, >= 0; ``cycles + skip`` <= :data:`MAX_MEASURED_CYCLES`.
     params, integrator, load_torque, model_options
         As for :func:`run`.
 
@@ -207,13 +330,32 @@ def measure_step(amplitude, frequency, duty=0.0, direction=1, cycles=10, skip=2,
     StepMeasurement
         The mean step and the per-cycle steps.
 
+    Raises
+    ------
+    ExperimentError
+        If ``cycles``, ``skip`` or ``frequency`` is invalid.
+    DriveError, ParameterError, ValueError, TypeError
+        As for :func:`run`. Everything is checked before anything is simulated.
+
     """
-    if not frequency > 0:
-        raise ValueError(f'frequency = {frequency!r} Hz must be > 0 to measure a step')
+    cycles = _count('cycles', cycles, 1, MAX_MEASURED_CYCLES)
+    skip = _count('skip', skip, 0, MAX_MEASURED_CYCLES - cycles,
+                  f' (cycles + skip <= {MAX_MEASURED_CYCLES})')
+    # a positive, finite frequency first: the drive would take 0 for a DC hold, and 1/f of
+    # inf or NaN is not a period
+    allowed = 'finite and > 0 Hz (a sawtooth: 0, a DC hold, has no cycles)'
+    frequency = _real('frequency', frequency, allowed)
+    if not frequency > 0.0:
+        raise ExperimentError('frequency', frequency, allowed)
+    params = default_params() if params is None else params
+    command = DriveCommand(amplitude, frequency, duty, direction, 0)
+    # the drive's own limits (amplitude, frequency range, duty, direction) and the model's
+    # options, before the times below are built from them
+    _model(command, params, integrator, load_torque, model_options)
     total = cycles + skip
     times = np.arange(total + 1) / frequency
-    result = run(DriveCommand(amplitude, frequency, duty, direction, 0), total / frequency,
-                 times, params, integrator, load_torque, model_options=model_options)
+    result = run(command, total / frequency, times, params, integrator, load_torque,
+                 model_options=model_options)
     steps = np.diff(result.theta_rotor)[skip:]
     return StepMeasurement(float(np.mean(steps)), steps, float(np.std(steps)), result.regime,
                            result)
@@ -257,9 +399,12 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
     cycles, skip : int
         As for :func:`measure_step`.
     tolerance : float
-        Width of the final bracket [N·m].
+        Width of the final bracket [N·m], finite and > 0. A tolerance finer than the float
+        spacing at the stall ends the search at two adjacent floats, the narrowest bracket
+        there is.
     upper : float, optional
-        A load that surely stops the motor [N·m]; default 2 T_s.
+        A load that surely stops the motor [N·m], > 0 and <= :data:`model.MAX_LOAD_TORQUE`;
+        default 2 T_s.
     model_options : dict, optional
         As for :func:`run`.
 
@@ -268,7 +413,25 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
     StallSearch
         The stall torque and the evaluated points.
 
+    Raises
+    ------
+    ExperimentError
+        If ``tolerance`` or ``upper`` is invalid (before any simulation).
+    ValueError
+        If the motor still advances at ``upper``; otherwise as for :func:`measure_step`.
+
     """
+    # checked before the first simulation: each bisection pass is a whole run, and a tolerance
+    # of 0 or below (or NaN, which ended the search at once) never ended it properly
+    tolerance = _real('tolerance', tolerance, 'finite and > 0 [N·m]')
+    if not tolerance > 0.0:
+        raise ExperimentError('tolerance', tolerance, 'finite and > 0 [N·m]')
+    if upper is not None:
+        # the model takes no larger load: found out only after the unloaded run otherwise
+        allowed = f'> 0 and <= {MAX_LOAD_TORQUE:g} N·m (the largest load of the model)'
+        upper = _real('upper', upper, allowed)
+        if not 0.0 < upper <= MAX_LOAD_TORQUE:
+            raise ExperimentError('upper', upper, allowed)
     params = default_params() if params is None else params
 
     def step(load):
@@ -278,7 +441,7 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
     samples = []
     unloaded = step(0.0)
     samples.append((0.0, unloaded))
-    lo, hi = 0.0, 2.0 * params.t_static if upper is None else float(upper)
+    lo, hi = 0.0, 2.0 * params.t_static if upper is None else upper
     if unloaded <= 0.0:
         return StallSearch(0.0, (0.0, 0.0), unloaded, samples)
     s_hi = step(hi)
@@ -287,6 +450,9 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
         raise ValueError(f'the motor still advances at load {hi!r} N·m: raise `upper`')
     while hi - lo > tolerance:
         mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            # lo and hi are adjacent floats: the bracket cannot shrink any further
+            break
         s_mid = step(mid)
         samples.append((mid, s_mid))
         if s_mid > 0.0:

@@ -75,7 +75,11 @@ class Trajectory:
 
     @property
     def regime(self):
-        """``'stick-slip'``, ``'slip-slip'`` or ``'idle'`` over this span."""
+        """
+        ``'stick-slip'``, ``'slip-slip'`` or ``'idle'`` over this span.
+
+        ``'unknown'`` for the reference backend, which keeps no stuck/ramp counters.
+        """
         return regime.classify(self.stuck_ramp_time, self.ramp_time)
 
 

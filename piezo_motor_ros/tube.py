@@ -9,24 +9,35 @@ Table 2 value 2.50e-9 kg·m² for the paper's tube; that is the formula used her
 
 import dataclasses
 import math
+import numbers
 
 from piezo_motor_ros.params import MotorParams
 
 
 class TubeError(ValueError):
-    """An invalid tube design value; carries ``name``, ``value`` and ``allowed``."""
+    """
+    An invalid tube design value; carries ``name``, ``value`` and ``allowed``.
 
-    def __init__(self, name, value, allowed):
+    ``name`` is a :class:`TubeDesign` field, or for a design whose values under- or overflow
+    in :func:`derive`, the derived quantity that did (the message lists the fields behind it).
+    """
+
+    def __init__(self, name, value, allowed, message=None):
         self.name = name
         self.value = value
         self.allowed = allowed
-        super().__init__(f'tube design {name!r} = {value!r} is invalid: must be {allowed}')
+        if message is None:
+            message = f'tube design {name!r} = {value!r} is invalid: must be {allowed}'
+        super().__init__(message)
 
 
 @dataclasses.dataclass(frozen=True)
 class TubeDesign:
     """
     Geometry, material and measured dynamics of the piezoelectric tube (SI units).
+
+    Every field is a finite real number (Python or numpy); a :class:`TubeError` names the
+    first invalid one.
 
     Attributes
     ----------
@@ -39,7 +50,8 @@ class TubeDesign:
     electrode_length : float
         Effective electrode length l_0 [m], <= length.
     electrode_pairs : int
-        Number of helical interdigitated electrode pairs n.
+        Number of helical interdigitated electrode pairs n, >= 1; any integral value (a numpy
+        integer, 5.0) is stored as an int.
     helix_angle : float
         Electrode helix angle alpha [rad], in [0, pi/2).
     d31, d33 : float
@@ -70,9 +82,16 @@ class TubeDesign:
         """Validate the design."""
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
+            # numbers.Real, not (int, float): numpy integers are not ints, and numpy floats
+            # passed only because float64 happens to subclass float
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
                 raise TubeError(field.name, value, 'a finite number')
-            if not math.isfinite(value):
+            try:
+                finite = math.isfinite(value)
+            except OverflowError:
+                # an int beyond the float range: no formula here could use it
+                finite = False
+            if not finite:
                 raise TubeError(field.name, value, 'a finite number')
         for name in ('length', 'outer_radius', 'density', 'electrode_length',
                      'resonance_frequency', 'quality_factor'):
@@ -86,6 +105,8 @@ class TubeDesign:
                             f'<= length ({self.length!r} m)')
         if int(self.electrode_pairs) != self.electrode_pairs or self.electrode_pairs < 1:
             raise TubeError('electrode_pairs', self.electrode_pairs, 'an integer >= 1')
+        # a count: kept as a plain int whatever integral type (numpy, 5.0) it was given as
+        object.__setattr__(self, 'electrode_pairs', int(self.electrode_pairs))
         if not 0.0 <= self.helix_angle < math.pi / 2.0:
             raise TubeError('helix_angle', self.helix_angle, '>= 0 and < pi/2 rad')
         if self.d31 == self.d33:
@@ -196,16 +217,58 @@ def derive(design):
     TubeDerivation
         I_p, k_theta, C_theta, angle per volt and delta.
 
+    Raises
+    ------
+    TubeError
+        If the design's values, valid one by one, give a stator parameter that under- or
+        overflows (0 or inf) in floating point; e.g. ``outer_radius`` 1e-200 m.
+
     """
     t = design
-    i_p = t.density * math.pi * t.length * (t.outer_radius ** 4 - t.inner_radius ** 4) / 6.0
-    k_theta = (2.0 * math.pi * t.resonance_frequency) ** 2 * i_p
+    # the design's checks hold in real numbers; in floats a radius of extreme scale does not:
+    # r_o = 1e-200 m underflows r_o^2 to 0 (a ZeroDivisionError in eq. 1). Products, not
+    # powers, so that an overflow gives inf to be reported here rather than an OverflowError.
+    ro2 = t.outer_radius * t.outer_radius
+    ro4 = ro2 * ro2
+    ri2 = t.inner_radius * t.inner_radius
+    wall4 = ro4 - ri2 * ri2
+    if not ro4 > 0.0:
+        raise TubeError('outer_radius', t.outer_radius,
+                        'large enough that r_o^4 does not underflow to 0 (about 1e-77 m and up)')
+    if not math.isfinite(ro4):
+        raise TubeError('outer_radius', t.outer_radius,
+                        'small enough that r_o^4 does not overflow (below about 1e77 m)')
+    if not wall4 > 0.0:
+        raise TubeError('inner_radius', t.inner_radius,
+                        f'far enough below outer_radius ({t.outer_radius!r} m) that '
+                        'r_o^4 - r_i^4 is not rounded to 0')
+    omega = 2.0 * math.pi * t.resonance_frequency
+    i_p = t.density * math.pi * t.length * wall4 / 6.0
+    k_theta = omega * omega * i_p
     c_theta = math.sqrt(k_theta * i_p) / t.quality_factor
     # eq. 1 per volt: theta / V = 2 k (d31 - d33) l0 n cos(alpha) / (pi r_o^2)
     signed = (2.0 * t.compensation * (t.d31 - t.d33) * t.electrode_length
-              * t.electrode_pairs * math.cos(t.helix_angle) / (math.pi * t.outer_radius ** 2))
+              * t.electrode_pairs * math.cos(t.helix_angle) / (math.pi * ro2))
     angle_per_volt = abs(signed)
+    delta = k_theta * angle_per_volt
+    # other values of extreme scale (a density of 1e-300, say) can still under- or overflow
+    # a product: a stator parameter of 0 or inf is never handed out
+    inertia = ('density', 'length', 'outer_radius', 'inner_radius')
+    stiffness = inertia + ('resonance_frequency',)
+    angle = ('compensation', 'd31', 'd33', 'electrode_length', 'electrode_pairs',
+             'helix_angle', 'outer_radius')
+    for name, value, sources in (
+            ('i_stator', i_p, inertia), ('k_theta', k_theta, stiffness),
+            ('c_theta', c_theta, stiffness + ('quality_factor',)),
+            ('angle_per_volt', angle_per_volt, angle),
+            ('delta', delta, stiffness + angle[:-1])):
+        if not (math.isfinite(value) and value > 0.0):
+            fields = ', '.join(f'{f} = {getattr(t, f)!r}' for f in sources)
+            raise TubeError(name, value, 'a finite number > 0', (
+                f'tube design gives {name} = {value!r}: must be a finite number > 0; the '
+                f'design values it comes from ({fields}) under- or overflow in floating '
+                'point'))
     return TubeDerivation(
         i_stator=i_p, k_theta=k_theta, c_theta=c_theta, angle_per_volt=angle_per_volt,
-        angle_sign=1 if signed > 0 else -1, delta=k_theta * angle_per_volt,
+        angle_sign=1 if signed > 0 else -1, delta=delta,
         damping_ratio=1.0 / (2.0 * t.quality_factor))

@@ -3,6 +3,7 @@
 import dataclasses
 import math
 
+import numpy as np
 from numpy.testing import assert_allclose
 from piezo_motor_ros.params import MotorParams
 from piezo_motor_ros.tube import derive, paper_tube, TubeError
@@ -72,9 +73,56 @@ def test_to_params_replaces_the_stator_fields():
     ('electrode_pairs', 0), ('electrode_pairs', 2.5), ('helix_angle', math.pi / 2),
     ('d33', -195e-12), ('resonance_frequency', 0.0), ('quality_factor', -40.0),
     ('compensation', 1.5), ('compensation', 0.0), ('length', '15 mm'),
+    ('electrode_pairs', np.int64(0)), ('electrode_pairs', True),
+    pytest.param('electrode_pairs', 10 ** 400, id='electrode_pairs-10**400'),
+    ('density', np.bool_(True)), ('quality_factor', np.float64(math.inf)),
 ])
 def test_invalid_designs_are_rejected(field, value):
     with pytest.raises(TubeError) as info:
         dataclasses.replace(paper_tube(), **{field: value})
     assert info.value.name in (field, 'd31')
     assert repr(info.value.name) in str(info.value)
+
+
+def test_numpy_numbers_are_accepted():
+    # before: np.int64(5) electrode pairs were rejected as "not a finite number" while numpy
+    # floats passed
+    design = dataclasses.replace(paper_tube(), electrode_pairs=np.int64(5),
+                                 density=np.float64(7600.0), quality_factor=np.float32(40.0),
+                                 length=np.int32(1) * 15e-3)
+    assert design.electrode_pairs == 5 and type(design.electrode_pairs) is int
+    assert derive(design) == derive(paper_tube())
+    # an integral float is a whole count too, stored as an int
+    assert type(dataclasses.replace(paper_tube(), electrode_pairs=5.0).electrode_pairs) is int
+
+
+@pytest.mark.parametrize('changes, name', [
+    # r_o^2 underflows to 0: before, a raw ZeroDivisionError from eq. 1
+    ({'outer_radius': 1e-200, 'inner_radius': 0.0}, 'outer_radius'),
+    ({'outer_radius': 1e-100, 'inner_radius': 0.0}, 'outer_radius'),
+    # r_o^4 overflows (before: OverflowError)
+    ({'outer_radius': 1e100, 'inner_radius': 0.0}, 'outer_radius'),
+    # a wall thinner than the rounding of r_o^4 - r_i^4 (r_o^4 = 1e-320, subnormal)
+    ({'outer_radius': 1e-80, 'inner_radius': 1e-80 * (1 - 1e-9)}, 'inner_radius'),
+])
+def test_degenerate_geometry_names_the_radius(changes, name):
+    design = dataclasses.replace(paper_tube(), **changes)
+    with pytest.raises(TubeError) as info:
+        derive(design)
+    assert info.value.name == name
+    assert repr(getattr(design, name)) in str(info.value)
+    assert 'must be' in str(info.value)
+
+
+@pytest.mark.parametrize('changes, quantity, field', [
+    ({'density': 1e-300}, 'c_theta', 'density'),
+    ({'resonance_frequency': 1e200}, 'k_theta', 'resonance_frequency'),
+    ({'outer_radius': 1e-70, 'inner_radius': 0.0}, 'c_theta', 'outer_radius'),
+])
+def test_under_and_overflowing_designs_name_the_quantity_and_fields(changes, quantity, field):
+    design = dataclasses.replace(paper_tube(), **changes)
+    with pytest.raises(TubeError) as info:
+        derive(design)
+    text = str(info.value)
+    assert info.value.name == quantity and quantity in text
+    assert f'{field} = {getattr(design, field)!r}' in text, text
