@@ -15,7 +15,7 @@ import numpy as np
 from piezo_motor_ros import regime as regime_mod
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.model import MAX_LOAD_TORQUE, MotorModel
-from piezo_motor_ros.params import default_params
+from piezo_motor_ros.params import default_params, ParameterError
 
 #: Simulated time advanced per call into the model in long runs [s]: bounds memory and lets
 #: progress be reported.
@@ -28,28 +28,17 @@ REFERENCE_CHUNK = 1e-3
 MAX_MEASURED_CYCLES = 10 ** 6
 
 
-class ExperimentError(ValueError):
+class ExperimentError(ParameterError):
     """
     An invalid argument of an experiment.
 
-    Attributes
-    ----------
-    name : str
-        The argument.
-    value : object
-        Its value.
-    allowed : str
-        Description of the allowed values.
-
+    The attributes are those of :class:`~piezo_motor_ros.params.ParameterError` (``name``,
+    ``value``, ``allowed``); only the default message names an argument, not a parameter.
     """
 
     def __init__(self, name, value, allowed, message=None):
-        self.name = name
-        self.value = value
-        self.allowed = allowed
-        if message is None:
-            message = f'{name} = {value!r} is invalid: must be {allowed}'
-        super().__init__(message)
+        super().__init__(name, value, allowed, message if message is not None
+                         else f'{name} = {value!r} is invalid: must be {allowed}')
 
 
 def _real(name, value, allowed):
