@@ -306,12 +306,8 @@ class MotorModel:
                                f'time {t_start!r} s (the drive was advanced outside the '
                                'model): reset the model')
         times = np.array([t_end] if sample_times is None else sample_times, dtype=np.float64)
-        # checked here too: an advance of zero length builds no segments, and the backends'
-        # own checks would never see the samples
-        if times.ndim != 1 or not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0.0) \
-                or (times.size and (times[0] < t_start or times[-1] > t_end)):
-            raise ValueError(f'sample_times must be a non-decreasing 1-D array of finite times '
-                             f'in [{t_start!r}, {t_end!r}] s')
+        if times.ndim != 1:
+            raise ValueError(f'sample_times must be a 1-D array, got shape {times.shape}')
         # the drive clock moves with the segments, and the drive can fail part-way through
         # the window: snapshot it first, so that any failure below leaves the whole model as
         # it was and the next advance starts from a consistent drive and physics
@@ -320,8 +316,10 @@ class MotorModel:
             segments = self._drive.segments_until(t_end)
             result, hint = self._integrate(segments, times)
             s = result.samples
-            if not (np.all(np.isfinite(result.state)) and np.all(np.isfinite(s))):
-                # never hand out (or keep) a non-finite state, whatever the backend
+            # the fast core refuses a non-finite step itself; the reference is checked here,
+            # so that no backend hands out (or leaves) a non-finite state
+            if self._integrator == 'reference' and not (np.all(np.isfinite(result.state))
+                                                        and np.all(np.isfinite(s))):
                 raise FloatingPointError(f'the integration from {t_start!r} s to {t_end!r} s '
                                          'produced a non-finite state or sample')
         except Exception:
@@ -339,7 +337,11 @@ class MotorModel:
     def _integrate(self, segments, times):
         """Integrate; return the result and the fast backend's next hint (kept on success)."""
         if segments.shape[0] == 0:
-            # nothing to advance: every sample is the present instant
+            # nothing to advance: every sample is the present instant. The backends check
+            # sample times against their segments, so with none the check is made here
+            if not np.all(np.isfinite(times)) or np.any(times != self._time):
+                raise ValueError(f'sample_times must all be the model time {self._time!r} s '
+                                 'in an advance of zero length')
             samples = np.empty((times.size, 7))
             samples[:, COL_VOLTAGE] = self._drive.voltage_at_clock
             samples[:, 1:6] = self._state
