@@ -773,9 +773,9 @@ class SimNode(Node):
 
     def _on_load_torque(self, msg):
         try:
-            # the topic takes the range of the start-up parameter: outside it the rotor runs
-            # away (and near the float limit every batch fails)
-            self._model.load_torque = NODE_PARAMETERS['load_torque'].check(msg.data)
+            # the model holds the load to the start-up parameter's range (MAX_LOAD_TORQUE):
+            # outside it the rotor runs away, and near the float limit every batch fails
+            self._model.load_torque = msg.data
         except ParameterError as error:
             self._reject('load_torque_rejected', error.name, error.value, error.allowed)
             return
