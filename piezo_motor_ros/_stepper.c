@@ -51,7 +51,8 @@ typedef struct {
     /* stepping controls */
     double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu;
     int order2;
-    Prop pmax, stick;
+    /* propagators of the step lengths that recur: h_max, h_stick and the bristle floor */
+    Prop pmax, stick, floor;
 } Model;
 
 typedef struct {
@@ -478,6 +479,7 @@ static int model_init(Model *m, const double *pr, const double *ctl)
     m->inv_mu = 1.0 / m->mu;
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
+    prop_make(&m->floor, m->h_bristle, m);
     return 0;
 }
 
@@ -601,6 +603,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                     pp = &m.pmax;
                 } else if (h == m.stick.h) {
                     pp = &m.stick;
+                } else if (h == m.floor.h) {
+                    pp = &m.floor;
                 } else {
                     if (h != pcur.h) {
                         prop_make(&pcur, h, &m);
