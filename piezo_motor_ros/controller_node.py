@@ -22,7 +22,9 @@ change of state and at ``status_rate``) and ``/diagnostics`` (diagnostic_msgs/Di
 1 Hz and on every change of state). Service ``~/stop`` (std_srvs/Trigger): 0 V at once (at the
 end of the running sawtooth period), answered when the rotor is at rest with where it stopped
 (or after ``feedback_timeout`` with the last position). Changing ``coarse_frequency`` or
-``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps.
+``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps; that
+takes ~0.06 s at 1 kHz and up to 2.6 s at 1 Hz, during which the node reads no feedback (the
+watchdog does not count that time).
 
 Every parameter is validated at start-up as ``ros2 param set`` validates it: a bad value ends
 the node with exit status 1 and ``bad start-up parameters: ...`` naming it, its value and the
@@ -185,12 +187,15 @@ class ControllerNode(Node):
             _check_node_parameter(name, self.get_parameter(name).value)
         self._joint = self.get_parameter('joint_name').value
         self._feedback_timeout = float(self.get_parameter('feedback_timeout').value)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # steady time the node last came back from simulating a step table (it reads no
+        # feedback meanwhile, so the watchdog counts feedback age from here at the earliest)
+        self._deaf_until = None
         table = self._table(config)
         ctl.check_drive(config, table, self._model.max_voltage)
         self._validated_table = table  # the table of the last validated coarse drive
         self._controller = ctl.StepController(config, table)
 
-        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._last_fresh = None  # steady time of the last sample with a new stamp
         self._last_rx = None  # steady time of the last sample of the joint
         self._watch_since = None  # steady time the present move started waiting for feedback
@@ -228,7 +233,19 @@ class ControllerNode(Node):
         return self._controller
 
     def _table(self, config):
-        return ctl.StepTable.from_model(self._model, config.coarse_frequency, config.coarse_duty)
+        # ~0.06 s at 1 kHz but 2.6 s at 1 Hz (128 simulated cycles), all of it inside a
+        # callback: no feedback is read meanwhile, and that must not look like stale feedback
+        start = self._steady.now()
+        table = ctl.StepTable.from_model(self._model, config.coarse_frequency,
+                                         config.coarse_duty)
+        self._deaf_until = self._steady.now()
+        took = (self._deaf_until - start).nanoseconds * 1e-9
+        if took > self._feedback_timeout:
+            self.get_logger().warn(
+                f'simulating the step table of the coarse drive {config.coarse_frequency:g} Hz, '
+                f'duty {config.coarse_duty:g} took {took:.3g} s, longer than feedback_timeout '
+                f'{self._feedback_timeout:g} s: the node read no joint_states meanwhile')
+        return table
 
     # ------------------------------------------------------------------ inputs
     def _on_target(self, msg):
@@ -326,6 +343,8 @@ class ControllerNode(Node):
             last = self._watch_since
         if last is None:
             return
+        if self._deaf_until is not None and last < self._deaf_until:
+            last = self._deaf_until
         age = (now - last).nanoseconds * 1e-9
         if age <= self._feedback_timeout:
             return
@@ -419,8 +438,8 @@ class ControllerNode(Node):
             config = ctl.ControllerConfig(**values)
             for name, value in node.items():
                 _check_node_parameter(name, value)
-            # the step table of the proposed drive must say it can position (~40 ms to
-            # simulate when the coarse drive changes; kept for _apply_parameters)
+            # the step table of the proposed drive must say it can position (simulated when
+            # the coarse drive changes, see _table; kept for _apply_parameters)
             table = self._table_for(config)
             ctl.check_drive(config, table, self._model.max_voltage)
         except ParameterError as err:

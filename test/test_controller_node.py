@@ -271,6 +271,23 @@ def test_stale_joint_states_stop_the_drive_and_report_error(rig):
     assert r.graph.spin_until(lambda: list(r.drive.last.data) == STOP, 5.0)
 
 
+def test_a_slow_step_table_simulation_is_not_taken_for_stale_feedback(rig):
+    # at 1 Hz the new step table takes seconds to simulate inside the parameter callback,
+    # while no joint_states can be read: the settled hold must survive it
+    r = rig()
+    r.go(0.01)
+    assert r.ctl.state == ctl.SETTLED
+    result = r.node.set_parameters_atomically([Parameter('coarse_frequency', value=1.0)])
+    assert result.successful, result.reason
+    assert r.ctl.estimator.table.frequency == 1.0
+    r.graph.spin_for(1.0)
+    assert r.ctl.state == ctl.SETTLED, r.ctl.status().message
+    # and the watchdog still watches
+    r.graph.remove(r.sim)
+    assert r.graph.spin_until(lambda: r.ctl.state == ctl.ERROR, 5.0)
+    assert 'feedback_timeout' in r.ctl.status().message
+
+
 # ------------------------------------------------------------------------------ interfaces
 def test_parameters_have_ranges_and_are_validated(rig):
     r = rig()
