@@ -302,7 +302,10 @@ def read_bag(path, namespace=None, joint=None, progress=None):
     stator = arr[:, 3]
     vib = None
     if messages.get('vibrometer'):
-        vib = decode_chunks(m for _, m in messages['vibrometer'])
+        try:
+            vib = decode_chunks(m for _, m in messages['vibrometer'])
+        except ValueError as exc:
+            raise AnalysisError(f'vibrometer in {path!r}: {exc}') from exc
     drive = [(t, [float(x) for x in m.data]) for t, m in messages.get('drive', [])]
     load = [(t, float(m.data)) for t, m in messages.get('load_torque', [])]
     diags = []

@@ -461,7 +461,9 @@ def decode_chunks(msgs):
     Turn vibrometer chunks into numpy arrays of time and signal.
 
     Chunks may come in any order (they are sorted by index); samples seen twice are kept once
-    and counted; missing index ranges are reported in ``gaps``.
+    and counted; missing index ranges are reported in ``gaps``. A sample index seen twice with
+    different values or stamps means the chunks hold more than one run (a restarted sim_node
+    counts from index 0 again): that is an error, not a duplicate.
 
     Parameters
     ----------
@@ -476,7 +478,8 @@ def decode_chunks(msgs):
     Raises
     ------
     ValueError
-        If a message is not a chunk, or the chunks disagree on the sample rate.
+        If a message is not a chunk, the chunks disagree on the sample rate or the radius, or
+        one sample index comes with two different samples.
 
     """
     chunks = [m if isinstance(m, Chunk) else parse_chunk(m) for m in msgs]
@@ -486,35 +489,58 @@ def decode_chunks(msgs):
         return VibrometerSeries(np.empty(0), np.empty(0), np.empty(0), empty_i,
                                 np.empty((0, 2), dtype=np.int64), empty_i, 0, math.nan,
                                 math.nan, 0)
-    rates = {c.sample_rate for c in chunks}
-    if len(rates) != 1:
-        raise ValueError(f'vibrometer chunks disagree on the sample rate: {sorted(rates)} Hz '
-                         f'(decode each stream separately)')
-    fs = rates.pop()
+    for what, unit, values in (('sample rate', 'Hz', {c.sample_rate for c in chunks}),
+                               ('radius', 'm', {c.radius for c in chunks})):
+        if len(values) != 1:
+            raise ValueError(f'vibrometer chunks disagree on the {what}: {sorted(values)} {unit} '
+                             f'(decode each stream separately)')
+    fs = chunks[0].sample_rate
     chunks.sort(key=lambda c: c.first_index)
     step_ns = _NS_PER_S / fs
-    parts_v, parts_d, parts_i, parts_s = [], [], [], []
-    gaps = []
+    offsets = [np.arange(len(c)) for c in chunks]
+    index = np.concatenate([c.first_index + i for c, i in zip(chunks, offsets)])
+    stamp = np.concatenate([c.stamp_ns + np.rint(i * step_ns).astype(np.int64)
+                            for c, i in zip(chunks, offsets)])
+    velocity = np.concatenate([c.velocity for c in chunks])
+    displacement = np.concatenate([c.displacement for c in chunks])
+    starts = np.array([c.first_index for c in chunks], dtype=np.int64)
+    ends = starts + np.array([len(c) for c in chunks], dtype=np.int64)
     duplicates = 0
-    expected = chunks[0].first_index
-    for c in chunks:
-        n = len(c)
-        skip = max(0, min(n, expected - c.first_index))
-        duplicates += skip
-        if skip == n:
-            continue
-        if c.first_index > expected:
-            gaps.append((expected, c.first_index - expected))
-        i = np.arange(skip, n)
-        parts_v.append(c.velocity[skip:])
-        parts_d.append(c.displacement[skip:])
-        parts_i.append(c.first_index + i)
-        parts_s.append(c.stamp_ns + np.rint(i * step_ns).astype(np.int64))
-        expected = c.first_index + n
-    stamp = np.concatenate(parts_s)
+    if np.any(starts[1:] < ends[:-1]):
+        # overlapping chunks (rare): sort the samples, the earlier chunk's copy first; a
+        # duplicate is the same sample received again (same stamp, bit for bit the same)
+        order = np.argsort(index, kind='stable')
+        index, stamp = index[order], stamp[order]
+        velocity, displacement = velocity[order], displacement[order]
+        first = np.ones(index.size, dtype=bool)
+        first[1:] = index[1:] != index[:-1]
+        duplicates = int(index.size - np.count_nonzero(first))
+        ref = np.flatnonzero(first)[np.cumsum(first) - 1]
+
+        def differs(a):
+            return ~((a == a[ref]) | (np.isnan(a) & np.isnan(a[ref])))
+
+        bad = (differs(velocity) | differs(displacement)
+               | (np.abs(stamp - stamp[ref]) > 0.5 * step_ns))
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            j = int(ref[k])
+            raise ValueError(
+                f'vibrometer sample index {int(index[k])} comes twice with different samples '
+                f'(stamps {int(stamp[j])} ns and {int(stamp[k])} ns, velocities '
+                f'{velocity[j]!r} and {velocity[k]!r} m/s): the chunks hold more than one run '
+                f'(a restarted sim_node counts from index 0 again); decode each run separately')
+        index, stamp = index[first], stamp[first]
+        velocity, displacement = velocity[first], displacement[first]
+        jumps = np.flatnonzero(np.diff(index) > 1)
+        gaps = np.column_stack((index[jumps] + 1, index[jumps + 1] - index[jumps] - 1))
+    else:
+        # the chunks follow each other: gaps can only lie between two of them
+        jumps = np.flatnonzero(starts[1:] > ends[:-1])
+        gaps = np.column_stack((ends[jumps], starts[jumps + 1] - ends[jumps]))
     t0 = int(stamp[0])
     return VibrometerSeries(
-        t=(stamp - t0) * 1e-9, velocity=np.concatenate(parts_v),
-        displacement=np.concatenate(parts_d), index=np.concatenate(parts_i).astype(np.int64),
-        gaps=np.array(gaps, dtype=np.int64).reshape(-1, 2), stamp_ns=stamp, t0_ns=t0,
-        sample_rate=fs, radius=chunks[0].radius, duplicates=duplicates)
+        t=(stamp - t0) * 1e-9, velocity=velocity, displacement=displacement,
+        index=index.astype(np.int64), gaps=gaps.astype(np.int64).reshape(-1, 2),
+        stamp_ns=stamp, t0_ns=t0, sample_rate=fs, radius=chunks[0].radius,
+        duplicates=duplicates)

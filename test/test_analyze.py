@@ -20,9 +20,11 @@ from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.experiments import measure_step
 from piezo_motor_ros.recording import BagRecorder, RecordNode
 from piezo_motor_ros.sim_node import SimNode
+from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 import pytest
 from rclpy.node import Node
 from ros_helpers import Graph, overrides
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from test_recording import record_one_second, record_sim_run
 
@@ -208,6 +210,25 @@ def test_bad_bag_exits_2_with_a_clear_message(tmp_path, capsys):
         analyze.main([str(empty), '--output', str(tmp_path / 'o')])
     assert info.value.code == 2
     assert 'no joint_states topic' in capsys.readouterr().err
+
+
+def test_a_bag_with_two_runs_of_the_vibrometer_exits_2_naming_it(tmp_path, capsys):
+    # sim_node restarted while recording: its vibrometer index starts at 0 again
+    bag = tmp_path / 'two_runs'
+    with BagRecorder(str(bag)) as rec:
+        for k in range(3):
+            js = JointState(name=['piezo_rotor'], position=[1e-4 * k], velocity=[0.0],
+                            effort=[0.0])
+            js.header.stamp.nanosec = 1_000_000 * k
+            rec.write('/joint_states', js, 1 + k)
+        for run, scale in enumerate((1.0, 2.0)):
+            vib = Vibrometer(1e5, 1e-3, 0.0, 2e4)
+            theta = scale * 1e-3 * vib.sample_times(0.01) ** 2
+            rec.write('/vibrometer', encode_chunk(vib.process(theta)), 10 + run)
+    with pytest.raises(SystemExit) as info:
+        analyze.main([str(bag), '--output', str(tmp_path / 'o')])
+    assert info.value.code == 2
+    assert 'more than one run' in capsys.readouterr().err
 
 
 def test_drive_override_is_validated(tmp_path, capsys):

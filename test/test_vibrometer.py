@@ -210,8 +210,27 @@ def test_decode_rejects_foreign_arrays_and_mixed_rates():
     other = Chunk(0, 5e4, 0, np.zeros(3), np.zeros(3), R, BW, 0.0)
     with pytest.raises(ValueError, match='sample rate'):
         decode_chunks([_chunks(1)[0], other])
+    wide = Chunk(0, FS, 0, np.zeros(3), np.zeros(3), 2 * R, BW, 0.0)
+    with pytest.raises(ValueError, match='radius'):
+        decode_chunks([_chunks(1)[0], wide])
     empty = decode_chunks([])
     assert empty.t.size == 0 and empty.gaps.shape == (0, 2)
+
+
+@pytest.mark.parametrize('second_origin_ns', [0, 5_000_000_000])
+def test_a_restarted_stream_in_the_same_messages_is_an_error_not_duplicates(second_origin_ns):
+    # a restarted sim_node counts from index 0 again: in sim time with the same stamps
+    # (origin 0 both times) but another signal, in wall time with new stamps
+    first = _chunks(3, origin_ns=0)
+    vib = Vibrometer(FS, R, 0.0, BW, origin_ns=second_origin_ns)
+    second = [vib.process(2.0 * _steps(vib.sample_times(999.5 / FS)))]
+    if second_origin_ns:
+        second = _chunks(1, origin_ns=second_origin_ns)
+    with pytest.raises(ValueError, match='index [0-9]+ comes twice.*more than one run'):
+        decode_chunks(first + second)
+    # each run alone decodes
+    assert decode_chunks(second).index.size == 1000
+    assert decode_chunks(first + first[:1]).duplicates == 1000
 
 
 @pytest.mark.parametrize('kwargs,field', [
