@@ -14,6 +14,7 @@ Model (paper eqs. 2, 6)::
 
 import math
 import time
+import warnings
 
 import numpy as np
 from piezo_motor_ros import friction
@@ -156,7 +157,9 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, rtol=1e-10
     Returns
     -------
     IntegrationResult
-        Final state, samples (m, 7) and stats (nfev, njev, nlu, solves, wall_time, ...).
+        Final state, samples (m, 7) and stats (nfev, njev, nlu, solves, wall_time, ...;
+        ``fallbacks`` and ``fallback_spans`` [(t_a, t_b, LSODA message)] for segments that
+        LSODA gave up on and Radau solved).
         A sample at a voltage jump reports the voltage before the jump.
 
     """
@@ -231,13 +234,22 @@ def _solve(rhs, jac, method, t_a, t_b, y, args, rtol, atol, first_step, stats, t
         kwargs['jac'] = jac
     if first_step is not None and first_step < t_b - t_a:
         kwargs['first_step'] = first_step
-    sol = solve_ivp(rhs, (t_a, t_b), y, method=method, t_eval=t_eval, **kwargs)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter('always')
+        sol = solve_ivp(rhs, (t_a, t_b), y, method=method, t_eval=t_eval, **kwargs)
     if not sol.success and method == 'LSODA':
         # LSODA's stiffness switching occasionally gives up in long stuck phases (repeated
-        # convergence failures); Radau at the same tolerance is slower but does not
+        # convergence failures); Radau at the same tolerance is slower but does not. The
+        # warning LSODA printed about it is handled here, so it is kept in the stats instead
+        # of reaching the user as "perhaps bad Jacobian or tolerances".
         kwargs.pop('first_step', None)
         stats['fallbacks'] = stats.get('fallbacks', 0) + 1
+        said = '; '.join(dict.fromkeys(str(w.message) for w in caught)) or sol.message
+        stats.setdefault('fallback_spans', []).append((float(t_a), float(t_b), said))
         sol = solve_ivp(rhs, (t_a, t_b), y, method='Radau', t_eval=t_eval, **kwargs)
+    else:
+        for w in caught:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if not sol.success:
         raise RuntimeError(f'reference integrator ({method}) failed on [{t_a!r}, {t_b!r}] s: '
                            f'{sol.message}')

@@ -88,6 +88,12 @@ def pytest_configure(config):
             'filterwarnings', f"ignore:module '{module}' is deprecated:DeprecationWarning")
 
 
+def pytest_unconfigure(config):
+    """Release this run's ROS domain: its lock file is held open for the whole session."""
+    if _DOMAIN_LOCK is not None:
+        _DOMAIN_LOCK.close()
+
+
 def pytest_report_header(config):
     """Show the ROS isolation of this run in pytest's header."""
     return (f"ROS isolation: ROS_DOMAIN_ID={os.environ['ROS_DOMAIN_ID']} "

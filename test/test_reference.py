@@ -204,3 +204,15 @@ def test_bad_state_method_and_load():
     with pytest.raises(ValueError, match='load_torque'):
         reference.integrate(P, np.zeros(5), [[0.0, 1e-5, 0.0, 0.0]], [],
                             load_torque=math.inf)
+
+
+@pytest.mark.filterwarnings('error')
+def test_lsoda_giving_up_falls_back_to_radau_without_a_stray_warning():
+    # the second 10 ms rise at 100 Hz is a long stuck phase where LSODA gives up; the
+    # fallback handles it, so its "perhaps bad Jacobian" warning must not reach the user
+    run = reference.integrate(P, np.zeros(5), sawtooth(480.0, 100.0, 0.0, 2), [0.02])
+    assert run.stats['fallbacks'] == 1
+    (t_a, t_b, said), = run.stats['fallback_spans']
+    assert (t_a, t_b) == (0.01, 0.02)
+    assert 'convergence failures' in said
+    assert np.all(np.isfinite(run.state))
