@@ -16,8 +16,9 @@ rosbag2 writes it), with ``metadata.yaml``, CDR-serialised messages (``rclpy.ser
 byte for byte what DDS carries) and the message definitions and type hashes of ROS 2 Jazzy, so
 ``ros2 bag info/play``, ``rosbags`` and the ``mcap`` tools read them. The bag's timestamps are
 the recorder's clock when each message was published or received (the node's clock when
-attached: simulated time in ``time_mode: sim`` with ``use_sim_time``); the samples' own
-simulated times are in the messages' headers.
+attached: simulated time in ``time_mode: sim`` with ``use_sim_time``; with ``record
+--use-sim-time`` the recorder node's ``/clock`` time for every topic, tapped or not, 0 until the
+first ``/clock`` arrives); the samples' own simulated times are in the messages' headers.
 """
 
 import argparse
@@ -27,6 +28,7 @@ import math
 import os
 import shutil
 import signal
+import sqlite3
 import sys
 import threading
 import time
@@ -194,12 +196,28 @@ class BagRecorder:
                 self.path, version=BAG_VERSION,
                 storage_plugin=getattr(self._rb.StoragePlugin, STORAGE_IDS[storage]))
             self._writer.open()
-        except WriterError as exc:
+            if storage == 'sqlite3':
+                self._share_sqlite_connection()
+        except (WriterError, OSError, sqlite3.Error) as exc:
+            # OSError: a folder that cannot be made (no permission, a file in the path, a
+            # read-only file system) is as much a bad output as an existing one
             raise RecordingError(f'cannot create bag {self.path!r}: {exc}') from exc
         self.set_custom_data('recorder', f'piezo_motor_ros {__version__} BagRecorder')
         for key, value in (custom_data or {}).items():
             self.set_custom_data(key, value)
         self._closed = False
+
+    def _share_sqlite_connection(self):
+        # rosbags opens the .db3 with sqlite3's default check_same_thread=True, so writing
+        # from any thread but the constructor's (an executor's thread, a MultiThreadedExecutor's
+        # callbacks) would raise ProgrammingError. Every access goes through self._lock, so the
+        # same database reopened for use from any thread is safe; its schema is committed.
+        db = getattr(self._writer, 'storage', None)
+        if not all(hasattr(db, name) for name in ('conn', 'cursor', 'path')):
+            return  # another rosbags than requirements.txt pins: its own connection stays
+        db.conn.close()
+        db.conn = sqlite3.connect(f'file:{db.path}', uri=True, check_same_thread=False)
+        db.cursor = db.conn.cursor()
 
     # ------------------------------------------------------------------ writing
     @property
@@ -322,15 +340,16 @@ class BagRecorder:
             self._counts[topic] += 1
 
     # ------------------------------------------------------------------ in-process taps
-    def attach(self, node, publishers=True, subscriptions=True, parameters=True, exclude=()):
+    def attach(self, node, publishers=True, subscriptions=True, parameters=True, exclude=(),
+               clock=None):
         """
         Record everything ``node`` publishes (and receives) from now on, in process.
 
         Each publisher's ``publish`` is wrapped to write the message after publishing it; each
         subscription's callback is wrapped to write what arrives, except on topics that a
         tapped publisher already records (so one process holding publisher and subscriber is
-        not recorded twice). Bag timestamps come from the node's clock. Publishers and
-        subscriptions created after the call are not tapped.
+        not recorded twice). Bag timestamps come from the node's clock unless ``clock`` is
+        given. Publishers and subscriptions created after the call are not tapped.
 
         Parameters
         ----------
@@ -343,6 +362,9 @@ class BagRecorder:
         exclude : iterable of str
             Fully qualified topics not to tap (e.g. ``/diagnostics`` when other processes
             publish it too and a subscriber records it).
+        clock : callable, optional
+            Returns the bag timestamp [ns] of each tapped message (default: the node's clock),
+            e.g. the ``/clock`` time of the recorder's node for ``record --use-sim-time``.
 
         Returns
         -------
@@ -350,12 +372,15 @@ class BagRecorder:
             ``self``.
 
         """
-        clock = node.get_clock()
         with self._lock:
             self._tapped_nodes.add(node.get_fully_qualified_name())
+        if clock is not None:
+            stamp = clock
+        else:
+            node_clock = node.get_clock()
 
-        def stamp():
-            return clock.now().nanoseconds
+            def stamp():
+                return node_clock.now().nanoseconds
 
         if publishers:
             for pub in list(node.publishers):
@@ -388,10 +413,25 @@ class BagRecorder:
         return tapped
 
     def _tap_callback(self, callback, topic, msgtype, stamp):
-        def tapped(msg, *info):
+        import inspect
+
+        def record(msg):
             if topic not in self._tapped_publishers:
                 self.write(topic, msg, stamp(), msgtype)
-            return callback(msg, *info)
+
+        try:
+            inspect.signature(callback).bind(object())
+        except TypeError:
+            # rclpy passes the MessageInfo only to a callback that cannot take the message
+            # alone, and decides from the callback it holds: the tap must take exactly what the
+            # node's own callback takes, or rclpy would stop passing the info it needs
+            def tapped(msg, info):
+                record(msg)
+                return callback(msg, info)
+        else:
+            def tapped(msg):
+                record(msg)
+                return callback(msg)
         return tapped
 
     # ------------------------------------------------------------------ closing
@@ -516,6 +556,8 @@ class RecordNode:
         if topics:
             self._wanted = {self._resolve(t) for t in topics}
         self._subs = {}
+        #: System time [ns] after which received messages are no longer written (see drain)
+        self._stop_ns = None
         self.discover()
         self._timer = self.node.create_timer(self.DISCOVERY_PERIOD, self.discover)
 
@@ -549,7 +591,9 @@ class RecordNode:
                 continue
             clock = self.node.get_clock()
 
-            def callback(data, _topic=topic, _shared=shared):
+            def callback(data, info, _topic=topic, _shared=shared):
+                if self._stop_ns is not None and info['received_timestamp'] > self._stop_ns:
+                    return
                 if _shared and self._from_tapped_node(data):
                     return
                 self.recorder.write(_topic, data, clock.now().nanoseconds)
@@ -567,6 +611,36 @@ class RecordNode:
         msg = deserialize_message(data, DiagnosticArray)
         prefixes = tuple(n + ':' for n in self.recorder.tapped_nodes)
         return bool(msg.status) and all(st.name.startswith(prefixes) for st in msg.status)
+
+    def drain(self, executor, timeout=5.0):
+        """
+        Write every message received until now that still waits in a subscription's queue.
+
+        Stopping the executor leaves the KEEP_ALL queues holding what DDS has delivered but no
+        callback has taken yet (a burst, a recorder behind its publishers); that was received
+        while recording and belongs in the bag. Messages received from now on do not, so that
+        publishers which go on publishing neither extend the recording nor keep this going.
+
+        Parameters
+        ----------
+        executor : rclpy.executors.Executor
+            The executor this node is in.
+        timeout : float
+            Longest time spent [s].
+
+        """
+        self._stop_ns = time.time_ns()
+        deadline = time.monotonic() + timeout
+        # an executor takes one message per ready subscription per wait: once as many spins in
+        # a row as there are entities (subscriptions, the discovery timer, the /clock
+        # subscription of use_sim_time) plus one have written nothing, no queue holds a
+        # message received before the stop
+        quiet_needed = len(self._subs) + 3
+        quiet = 0
+        while quiet < quiet_needed and time.monotonic() < deadline:
+            before = sum(self.recorder.counts.values())
+            executor.spin_once(timeout_sec=0.02)
+            quiet = quiet + 1 if sum(self.recorder.counts.values()) == before else 0
 
     @property
     def topics(self):
@@ -639,23 +713,48 @@ def main(argv=None):
             parser.error(f'--{name.replace("_", "-")} = {value!r} s: must be finite and > 0')
     if args.sim_duration is not None and not args.with_sim_node:
         parser.error('--sim-duration needs --with-sim-node')
+    _check_names(parser, args)
     output = args.output or default_bag_name()
     if os.path.lexists(output):
         # as ros2 bag record: an existing bag or file is never overwritten
         parser.error(f'--output {output}: exists already; give a new path')
+    # from the moment the bag exists, SIGINT/SIGTERM only ask to stop, so that the bag is
+    # always closed (index and metadata.yaml), even when they come during the start-up
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
         recorder = BagRecorder(output, args.storage, custom_data={
             'command': ' '.join(['record'] + argv + ros_args)})
     except RecordingError as exc:
         parser.exit(1, f'record: error: {exc}\n')
-    return _spin_record(recorder, args, ros_args, output)
+    return _spin_record(recorder, args, ros_args, output, stop)
 
 
-def _spin_record(recorder, args, ros_args, output):
+def _check_names(parser, args):
+    # rcl would refuse these only once the bag exists (a namespace with a traceback, a topic
+    # name by never matching anything): say so now, as for any other bad argument
+    from rclpy.exceptions import InvalidNamespaceException, InvalidTopicNameException
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rclpy.validate_namespace import validate_namespace
+
+    namespace = '/' + (args.namespace or '').strip('/')
+    try:
+        validate_namespace(namespace)
+    except InvalidNamespaceException as exc:
+        parser.error(f'--namespace {args.namespace!r}: {str(exc).splitlines()[0].rstrip(":")}')
+    for topic in args.topics or ():
+        full = topic if topic.startswith('/') else namespace.rstrip('/') + '/' + topic
+        try:
+            validate_full_topic_name(full)
+        except InvalidTopicNameException as exc:
+            parser.error(f'--topics {topic!r}: {str(exc).splitlines()[0].rstrip(":")}')
+
+
+def _spin_record(recorder, args, ros_args, output, stop):
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    stop = threading.Event()
     try:
         rclpy.init(args=['record'] + ros_args,
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
@@ -666,11 +765,16 @@ def _spin_record(recorder, args, ros_args, output):
         shutil.rmtree(output, ignore_errors=True)
         sys.stderr.write(f'record: error: bad ROS arguments: {error}\n')
         return 2
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
     executor = SingleThreadedExecutor()
     sim = rec = None
     status = 0
+
+    def recorder_time():
+        # --use-sim-time: the taps stamp with the recorder node's clock (/clock time) like the
+        # DDS subscriptions, not with sim_node's own clock, which is the system time unless
+        # sim_node has use_sim_time itself; nothing is tapped before the node exists
+        return rec.node.get_clock().now().nanoseconds if rec is not None else 0
+
     try:
         namespace = args.namespace
         if args.with_sim_node:
@@ -684,7 +788,7 @@ def _spin_record(recorder, args, ros_args, output):
                 sys.stderr.write(f'record: error: bad sim_node parameters: {exc}\n')
                 status = 1
             else:
-                recorder.attach(sim)
+                recorder.attach(sim, clock=recorder_time if args.use_sim_time else None)
                 executor.add_node(sim)
                 namespace = namespace or sim.get_namespace()
         if status == 0:
@@ -700,9 +804,9 @@ def _spin_record(recorder, args, ros_args, output):
         # stop the simulation first, so that the drain below does not advance it
         if sim is not None and sim in executor.get_nodes():
             executor.remove_node(sim)
-        # drain what has already arrived, then finish the bag
-        for _ in range(100):
-            executor.spin_once(timeout_sec=0.0)
+        # write what has already arrived, then finish the bag
+        if rec is not None:
+            rec.drain(executor)
         recorder.close()
         executor.shutdown()
         if rec is not None:

@@ -283,10 +283,23 @@ def test_record_node_subscribes_with_keep_all_and_misses_nothing(rclpy_context, 
     assert '/rosout' not in msgs and '/parameter_events' not in msgs
 
 
-def _run_module(args, tmp_path, hide_rosbags=False):
+def _module_env():
+    """Environment in which a child Python imports this checkout of the package."""
     env = dict(os.environ)
     root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
     env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    return env
+
+
+def _start_record(args, tmp_path):
+    """Start ``python -u -m piezo_motor_ros.recording ARGS``; stderr is a text pipe."""
+    return subprocess.Popen([sys.executable, '-u', '-m', 'piezo_motor_ros.recording', *args],
+                            cwd=tmp_path, env=_module_env(), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _run_module(args, tmp_path, hide_rosbags=False):
+    env = _module_env()
     prelude = "import sys; sys.modules['rosbags'] = None; " if hide_rosbags else ''
     code = prelude + ('import sys; from piezo_motor_ros.recording import main; '
                       'sys.exit(main(sys.argv[1:]))')
@@ -318,15 +331,10 @@ def test_record_finishes_the_bag_on_sigint(tmp_path):
     import time
 
     bag = tmp_path / 'wall'
-    env = dict(os.environ)
-    root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
-    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.Popen(
-        [sys.executable, '-u', '-m', 'piezo_motor_ros.recording', '--output', str(bag),
-         '--with-sim-node', '--ros-args', '-p', 'drive.amplitude:=480.0', '-p',
-         'drive.frequency:=100.0', '-p', 'vibrometer.sample_rate:=20000.0', '-p',
-         'vibrometer.bandwidth:=5000.0'],
-        cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = _start_record(['--output', str(bag), '--with-sim-node', '--ros-args', '-p',
+                          'drive.amplitude:=480.0', '-p', 'drive.frequency:=100.0', '-p',
+                          'vibrometer.sample_rate:=20000.0', '-p',
+                          'vibrometer.bandwidth:=5000.0'], tmp_path)
     lines = []
     reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
     reader.start()
@@ -400,3 +408,170 @@ def test_record_with_a_params_file_rcl_cannot_open_leaves_no_bag(tmp_path):
     assert 'record: error: bad ROS arguments' in proc.stderr
     assert 'Traceback' not in proc.stderr
     assert not bag.exists()
+
+
+def test_sqlite3_bag_is_written_from_any_thread(tmp_path):
+    """Write from any thread: an executor's thread is not the recorder constructor's."""
+    import threading
+
+    from std_msgs.msg import Float64
+
+    bag = tmp_path / 'threads'
+    recorder = BagRecorder(str(bag), 'sqlite3')
+    errors = []
+
+    def write(value):
+        try:
+            recorder.write('/value', Float64(data=value), timestamp=int(value))
+        except Exception as exc:  # noqa: B902 - the failure is reported by the assert below
+            errors.append(repr(exc))
+
+    threads = [threading.Thread(target=write, args=(float(k),)) for k in range(1, 4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    recorder.write('/value', Float64(data=4.0), timestamp=4)
+    recorder.close()
+    assert errors == []
+    msgs = read_with_rosbags(bag)
+    assert sorted(m.data for _, m in msgs['/value']) == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_record_reports_an_output_it_cannot_create(tmp_path):
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('not a folder')
+    with pytest.raises(RecordingError, match='cannot create bag'):
+        BagRecorder(str(blocker / 'bag'))
+    proc = _run_module(['--output', str(blocker / 'bag'), '--duration', '0.1'], tmp_path)
+    assert proc.returncode == 1, proc.stderr
+    assert f"record: error: cannot create bag '{blocker / 'bag'}'" in proc.stderr
+    assert 'Traceback' not in proc.stderr
+
+
+@pytest.mark.parametrize('signum', ['SIGINT', 'SIGTERM'])
+def test_record_closes_the_bag_on_a_signal_during_start_up(tmp_path, signum):
+    """A stop requested while rclpy is still starting leaves a complete bag, not a torn one."""
+    import signal
+    import time
+
+    bag = tmp_path / 'early'
+    proc = _start_record(['--output', str(bag), '--duration', '30'], tmp_path)
+    try:
+        deadline = time.monotonic() + 60.0
+        # the bag folder exists from the recorder's constructor on, before rclpy is imported
+        while not bag.exists():
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.001)
+        proc.send_signal(getattr(signal, signum))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert 'Traceback' not in err
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['message_count'] == 0
+    from mcap.reader import make_reader
+
+    with open(bag / 'early.mcap', 'rb') as fh:
+        assert make_reader(fh).get_summary() is not None  # the file was finished
+
+
+def test_record_use_sim_time_stamps_the_tapped_topics_with_clock_time(tmp_path):
+    bag = tmp_path / 'simtime'
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.2',
+                        '--use-sim-time', '--ros-args', '-p', 'time_mode:=sim', '-p',
+                        'real_time_factor:=0.0', '-p', 'drive.amplitude:=480.0', '-p',
+                        'drive.frequency:=100.0'], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    msgs = read_with_rosbags(bag)
+    assert len(msgs['/joint_states']) == 101
+    end_ns = 200_000_000
+    for topic, items in msgs.items():
+        log = [t for t, _ in items]
+        # /clock time of the run, not the system time (~1.7e18 ns) of sim_node's clock
+        assert 0 <= min(log) and max(log) <= end_ns, (topic, log[0], log[-1])
+        assert np.all(np.diff(log) >= 0), topic
+    assert msgs['/joint_states'][-1][0] > 0  # the stamps follow /clock
+
+
+def test_record_rejects_bad_namespace_and_topic_names(tmp_path):
+    bag = tmp_path / 'names'
+    proc = _run_module(['--output', str(bag), '--duration', '0.1', '--namespace', 'bad ns'],
+                       tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "--namespace 'bad ns'" in proc.stderr and 'alphanumerics' in proc.stderr
+    assert 'Traceback' not in proc.stderr and not bag.exists()
+    proc = _run_module(['--output', str(bag), '--duration', '0.1', '--topics', 'joint_states',
+                        'bad topic'], tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert "--topics 'bad topic'" in proc.stderr and 'alphanumerics' in proc.stderr
+    assert not bag.exists()
+
+
+def test_record_writes_every_message_received_before_the_stop(rclpy_context, tmp_path):
+    """A burst the recorder has received (acknowledged) when Ctrl-C comes is all in the bag."""
+    import signal
+    import threading
+    import time
+
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64
+
+    bag = tmp_path / 'burst'
+    proc = _start_record(['--output', str(bag), '--topics', '/burst'], tmp_path)
+    lines = []
+    reader = threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True)
+    reader.start()
+    node = Node('burster', context=rclpy_context)
+    try:
+        pub = node.create_publisher(Float64, '/burst', QoSProfile(
+            history=HistoryPolicy.KEEP_ALL, depth=1, reliability=ReliabilityPolicy.RELIABLE))
+        deadline = time.monotonic() + 60.0
+        while not any('recording /burst' in ln for ln in list(lines)):
+            assert proc.poll() is None and time.monotonic() < deadline, ''.join(lines)
+            time.sleep(0.01)
+        while pub.get_subscription_count() < 1:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        count = 5000
+        for k in range(count):
+            pub.publish(Float64(data=float(k)))
+        # acknowledged: every message is in the recorder's KEEP_ALL queue
+        assert pub.wait_for_all_acked(rclpy.duration.Duration(seconds=30))
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=60)
+        reader.join(timeout=10)
+    finally:
+        node.destroy_node()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0, ''.join(lines)
+    msgs = read_with_rosbags(bag)
+    assert [m.data for _, m in msgs['/burst']] == [float(k) for k in range(count)]
+
+
+def test_attach_keeps_callbacks_that_take_the_message_info(rclpy_context, tmp_path):
+    """A subscription callback taking (msg, info) still gets its info once tapped."""
+    graph = Graph(rclpy_context)
+    infos = []
+    try:
+        node = graph.add(Node('listener', context=rclpy_context))
+        node.create_subscription(Float64MultiArray, '/info_topic',
+                                 lambda msg, info: infos.append((list(msg.data), info)), 10)
+        recorder = BagRecorder(str(tmp_path / 'info')).attach(node, parameters=False)
+        probe = graph.add(Node('probe', context=rclpy_context))
+        pub = probe.create_publisher(Float64MultiArray, '/info_topic', 10)
+        assert graph.wait_for_subscribers(pub)
+        pub.publish(Float64MultiArray(data=[1.0, 2.0]))
+        assert graph.spin_until(lambda: infos, 10.0)
+    finally:
+        graph.close()
+    recorder.close()
+    assert infos[0][0] == [1.0, 2.0] and infos[0][1]['received_timestamp'] > 0
+    assert [list(m.data) for _, m in read_with_rosbags(tmp_path / 'info')['/info_topic']] \
+        == [[1.0, 2.0]]
