@@ -30,6 +30,7 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from piezo_motor_ros.drive import DriveCommand, DriveError
+from piezo_motor_ros.model import DEFAULT_SLEW_RATE
 from piezo_motor_ros.params import default_params, load_params, MotorParams, ParameterError
 from piezo_motor_ros.simulate import SIM_NODE_NAME
 
@@ -168,6 +169,9 @@ class BagData:
         ``(header stamp [ns], {status name: {key: value}})``.
     custom_data : dict
         The bag's ``custom_data``.
+    namespace : str or None
+        Namespace of the joint states read (``'/axis1'``, ``'/'``): the motor whose stored
+        parameters and diagnostics belong to this run (None: any).
 
     """
 
@@ -185,6 +189,7 @@ class BagData:
     load_torque: list
     diagnostics: list
     custom_data: dict
+    namespace: object = None
 
     @property
     def t0_ns(self):
@@ -197,6 +202,11 @@ class BagData:
 
 def _stamp_ns(header):
     return int(header.stamp.sec) * _NS + int(header.stamp.nanosec)
+
+
+def _namespace_of(node):
+    """Namespace of a node's fully qualified name: ``'/axis1/sim_node'`` -> ``'/axis1'``."""
+    return node.rsplit('/', 1)[0] or '/'
 
 
 def _pick_topic(connections, base, namespace):
@@ -262,6 +272,11 @@ def read_bag(path, namespace=None, joint=None, progress=None):
             entry['count'] += c.msgcount
         chosen = {base: _pick_topic(conns, base, namespace) for base in TOPICS}
         if chosen['joint_states'] is None:
+            everywhere = _pick_topic(conns, 'joint_states', None) if namespace else None
+            if everywhere is not None:
+                # the motor is there, in another namespace than the one asked for
+                raise AnalysisError(f'namespace {namespace!r} has no joint_states topic in bag '
+                                    f'{path!r}: must be the namespace of {everywhere}')
             raise AnalysisError(f'bag {path!r} has no joint_states topic (topics: '
                                 f'{", ".join(sorted(topics)) or "none"})')
         by_topic = {base: [c for c in conns if c.topic == name]
@@ -294,7 +309,9 @@ def read_bag(path, namespace=None, joint=None, progress=None):
         rows.append((_stamp_ns(msg.header), log_time, _at(msg.position, k),
                      _at(msg.velocity, k), _at(msg.effort, k), stator))
     if not rows:
-        raise AnalysisError(f'no joint state of joint {joint!r} in {path!r}')
+        names = sorted({n for _, msg in js for n in msg.name})
+        raise AnalysisError(f'no joint state of joint {joint!r} in {path!r}: must be one of '
+                            f'{", ".join(names) or "(no joint names)"}')
     rows.sort(key=lambda r: r[0])
     stamps = np.array([r[0] for r in rows], dtype=np.int64)
     logs = np.array([r[1] for r in rows], dtype=np.int64)
@@ -313,7 +330,8 @@ def read_bag(path, namespace=None, joint=None, progress=None):
         diags.append((_stamp_ns(m.header), {s.name: {kv.key: kv.value for kv in s.values}
                                             for s in m.status}))
     return BagData(str(path), storage, topics, stamps, arr[:, 0], arr[:, 1], arr[:, 2], logs,
-                   None if np.all(np.isnan(stator)) else stator, vib, drive, load, diags, custom)
+                   None if np.all(np.isnan(stator)) else stator, vib, drive, load, diags, custom,
+                   _namespace_of(chosen['joint_states']))
 
 
 def _at(values, k):
@@ -375,10 +393,21 @@ class Segment:
     load_torque: float
 
 
-def _startup_settings(custom):
-    """Start-up drive and load from the parameters the built-in recorder stored."""
+#: Prefix of the custom_data keys under which the built-in recorder stores a node's parameters.
+PARAMETERS_KEY = 'piezo_motor_ros.parameters.'
+
+
+def _startup_settings(custom, namespace=None):
+    """
+    Start-up drive and load from the parameters the built-in recorder stored.
+
+    With several motors in the bag, only the sim_node in ``namespace`` (that of the joint
+    states read) describes this run: another motor's drive and model are not this one's.
+    """
     for key, value in custom.items():
-        if key.startswith('piezo_motor_ros.parameters.'):
+        if key.startswith(PARAMETERS_KEY):
+            if namespace is not None and _namespace_of(key[len(PARAMETERS_KEY):]) != namespace:
+                continue
             try:
                 params = json.loads(value)
             except (TypeError, ValueError):
@@ -397,8 +426,8 @@ def model_params_of(data, params_file=None):
 
     Parameters
     ----------
-    data : BagData
-        The run.
+    data : BagData or None
+        The run (not read when ``params_file`` is given).
     params_file : str, optional
         A ROS params YAML overriding what the bag says.
 
@@ -411,7 +440,7 @@ def model_params_of(data, params_file=None):
     if params_file:
         return (load_params(params_file, node_name=SIM_NODE_NAME, base=default_params()),
                 params_file)
-    _, _, node_params = _startup_settings(data.custom_data)
+    _, _, node_params = _startup_settings(data.custom_data, data.namespace)
     picked = {k: v for k, v in node_params.items()
               if k in MotorParams.__dataclass_fields__}
     if picked:
@@ -464,7 +493,7 @@ def timeline(data, params, max_frequency=20000.0, override=None):
     def sim_time(log_ns):
         return float(np.interp(float(log_ns), logs, stamps))
 
-    start_drive, start_load, node_params = _startup_settings(data.custom_data)
+    start_drive, start_load, node_params = _startup_settings(data.custom_data, data.namespace)
     events = []
     rejected = 0
     first_cmd = _to_command(start_drive, params, max_frequency) if start_drive else None
@@ -532,14 +561,39 @@ def parse_drive_text(text):
     return None
 
 
+def _motor_reports(data):
+    """
+    Return the diagnostics statuses of this run's sim_node, in bag order.
+
+    ``/diagnostics`` is shared: controller_node reports there too, and so does every other
+    motor of the bag. Only statuses with sim_node's keys, from a node in the namespace of the
+    joint states read, describe this motor.
+
+    Returns
+    -------
+    list of tuple
+        ``(header stamp [ns], status name, {key: value})``.
+
+    """
+    namespace = getattr(data, 'namespace', None)
+    reports = []
+    for stamp, statuses in data.diagnostics:
+        for name, values in statuses.items():
+            if 'regime' not in values and 'active_drive' not in values:
+                continue
+            # sim_node names its status '<fully qualified node name>: motor'
+            if namespace is not None and _namespace_of(name.split(': ', 1)[0]) != namespace:
+                continue
+            reports.append((stamp, name, values))
+    return reports
+
+
 def _reported_startup(data, sim_time, t0, first_cmd, start_load):
     first_drive = min((sim_time(t) for t, _ in data.drive), default=math.inf)
     first_load = min((sim_time(t) for t, _ in data.load_torque), default=math.inf)
-    for stamp, statuses in data.diagnostics:
+    for stamp, _, values in _motor_reports(data):
         t = (stamp - t0) * 1e-9
-        for values in statuses.values():
-            if 'active_drive' not in values:
-                continue
+        if 'active_drive' in values:
             if first_cmd is None and t < first_drive:
                 first_cmd = parse_drive_text(values['active_drive'])
             if t < first_load:
@@ -634,18 +688,18 @@ def _regime_reported(data, t0_ns, t_start, t_end):
     segment the regime of its neighbour.
     """
     votes = {}
-    previous = None
-    for stamp, statuses in data.diagnostics:
+    # the window of a report starts at the previous report of the same node
+    previous = {}
+    for stamp, name, values in _motor_reports(data):
         t = (stamp - t0_ns) * 1e-9
-        since = t - REPORT_PERIOD if previous is None else previous
-        previous = t
+        since = previous.get(name, t - REPORT_PERIOD)
+        previous[name] = t
         if not (since >= t_start - REPORT_SLACK and t <= t_end + REPORT_SLACK):
             continue
-        for values in statuses.values():
-            regime = values.get('regime')
-            # a window that saw no ramp says 'idle', one without counters 'unknown': no vote
-            if regime and regime not in ('idle', 'unknown'):
-                votes[regime] = votes.get(regime, 0) + 1
+        regime = values.get('regime')
+        # a window that saw no ramp says 'idle', one without counters 'unknown': no vote
+        if regime and regime not in ('idle', 'unknown'):
+            votes[regime] = votes.get(regime, 0) + 1
     return max(votes, key=votes.get) if votes else None
 
 
@@ -676,6 +730,7 @@ def analyse(data, params, slew_rate=None, override=None, max_frequency=20000.0):
     t = (data.joint_t - t0) * 1e-9
     theta = data.joint_position
     segments, rejected = timeline(data, params, max_frequency, override)
+    sample_dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     out, series = [], []
     for seg in segments:
         entry = {'t_start_s': seg.t_start, 't_end_s': seg.t_end,
@@ -690,12 +745,14 @@ def analyse(data, params, slew_rate=None, override=None, max_frequency=20000.0):
         entry['mode'] = mode
         reported = _regime_reported(data, t0, seg.t_start, seg.t_end)
         if mode == 'sawtooth':
-            old_period = _previous_period(out)
-            first = seg.t_start + old_period + SKIP_CYCLES / cmd.frequency
+            delay = _start_delay(out, seg.t_start, slew_rate or DEFAULT_SLEW_RATE)
+            first = seg.t_start + delay + SKIP_CYCLES / cmd.frequency
             last = seg.t_end
             if cmd.cycles:
-                # a burst: whole cycles only while it runs
-                last = min(last, seg.t_start + old_period + cmd.cycles / cmd.frequency)
+                # a burst: whole cycles only while it surely runs. It may start as early as
+                # the command's arrival (placed up to one joint sample late), so it may end
+                # that early too: idle cycles after it are no steps of the drive
+                last = min(last, seg.t_start - sample_dt + cmd.cycles / cmd.frequency)
             times, steps = cycle_steps(t, theta, first, last, cmd.frequency)
             entry['cycles_measured'] = int(steps.size)
             entry['mean_step_rad'] = float(np.mean(steps)) if steps.size else math.nan
@@ -719,7 +776,8 @@ def analyse(data, params, slew_rate=None, override=None, max_frequency=20000.0):
                 entry['steps_lost_fraction'] = (entry['steps_lost'] / steps.size)
             series.append((times, steps, unloaded.mean_step, loaded.mean_step))
         else:
-            entry['regime'] = reported or 'idle'
+            # without a known drive nothing says the motor was idle
+            entry['regime'] = reported or ('unknown' if mode == 'unknown' else 'idle')
             entry['regime_source'] = 'diagnostics' if reported else 'drive'
         out.append(entry)
     driven = [e for e in out if e.get('cycles_measured')]
@@ -750,10 +808,42 @@ def _mode(cmd):
     return 'dc' if cmd.frequency == 0.0 else 'sawtooth'
 
 
-def _previous_period(entries):
-    # a new drive takes effect at the end of the running period
-    if entries and entries[-1]['drive'] and entries[-1]['drive']['frequency'] > 0:
-        return 1.0 / entries[-1]['drive']['frequency']
+def _start_delay(entries, t_start, slew_rate):
+    """
+    Longest time [s] from a command's arrival at ``t_start`` until its sawtooth runs.
+
+    sim_node finishes the running sawtooth period first, and from a DC level it ramps to 0 V
+    at the slew rate first (480 V at 1e4 V/s: 48 ms, cycles of a backward creep). After a
+    stop, the ramp or period it ended may still be under way.
+
+    Parameters
+    ----------
+    entries : list of dict
+        The segments before, as :func:`analyse` builds them.
+    t_start : float
+        Arrival of the command [s].
+    slew_rate : float
+        The node's DC slew rate [V/s].
+
+    Returns
+    -------
+    float
+        The delay, >= 0.
+
+    """
+    since = t_start
+    for entry in reversed(entries):
+        drive = entry['drive']
+        if drive is None:
+            return 0.0
+        if drive['amplitude'] == 0.0:
+            since = entry['t_start_s']
+            continue
+        if drive['frequency'] > 0.0:
+            wait = 1.0 / drive['frequency']
+        else:
+            wait = drive['amplitude'] / slew_rate
+        return max(0.0, wait - (t_start - since))
     return 0.0
 
 
@@ -966,13 +1056,17 @@ def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, overr
         The summary (also in ``summary.json``), with ``files`` listing what was written.
 
     """
+    # the arguments first: a long bag takes minutes to read
+    os.makedirs(output, exist_ok=True)
+    if not os.access(output, os.W_OK | os.X_OK):
+        raise PermissionError(f'output folder {output!r} is not writable')
+    given = model_params_of(None, params_file) if params_file else None
     data = read_bag(bag, namespace, joint, progress)
-    params, source = model_params_of(data, params_file)
-    _, _, node_params = _startup_settings(data.custom_data)
+    params, source = given or model_params_of(data)
+    _, _, node_params = _startup_settings(data.custom_data, data.namespace)
     summary, series = analyse(data, params, node_params.get('dc_slew_rate'), override,
                               float(node_params.get('max_frequency', 20000.0) or 20000.0))
     summary['params_source'] = source
-    os.makedirs(output, exist_ok=True)
     files = plot_run(data, summary, series, output) if plots else []
     table = text_table(summary)
     with open(os.path.join(output, 'summary.txt'), 'w', encoding='utf-8') as fh:
@@ -1029,6 +1123,19 @@ def main(argv=None):
             parser.error(f'--drive {args.drive}: must be AMPLITUDE [0, {params.max_voltage:g}] '
                          'V, FREQUENCY [0, 20000] Hz, DUTY [0, 1], DIRECTION +1/-1 [, CYCLES '
                          'integer >= 0]')
+    # the arguments before the bag: reading a long one takes minutes
+    try:
+        os.makedirs(args.output, exist_ok=True)
+        if not os.access(args.output, os.W_OK | os.X_OK):
+            raise PermissionError('not a writable folder')
+    except OSError as exc:
+        parser.exit(2, f'analyze: error: --output {args.output}: {exc} (must be a writable '
+                    'folder, created if missing)\n')
+    if args.params_file:
+        try:
+            model_params_of(None, args.params_file)
+        except ParameterError as exc:
+            parser.exit(2, f'analyze: error: --params-file {args.params_file}: {exc}\n')
     try:
         summary = analyze_bag(args.bag, args.output, args.namespace, args.joint,
                               args.params_file, override, not args.no_plots,

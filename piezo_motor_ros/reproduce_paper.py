@@ -196,12 +196,13 @@ def _duty_cases(params, progress):
                         'mean step [deg/cycle]', _deg(m.mean_step), None,
                         paper.FIG10_EXPERIMENT_STEP_DEG.get(duty), m.regime))
     for row, duty in zip(rows, DUTIES):
+        # significant digits, not decimals: the 2 % step is 0.02 % of the duty-0 one, not 0.0
         ratio = 100.0 * abs(steps[duty]) / abs(steps[0.0])
         if duty in (0.02, 0.98):
-            row.note = (f'paper simulation: "nearly no motion"; ours {ratio:.1f} % of the '
+            row.note = (f'paper simulation: "nearly no motion"; ours {ratio:.3g} % of the '
                         'duty-0 step')
         elif duty in (0.01, 0.99):
-            row.note = f'ours {ratio:.1f} % of the duty-0 step'
+            row.note = f'ours {ratio:.3g} % of the duty-0 step'
         elif duty == 1.0:
             row.note = (f'mirrors duty 0 within '
                         f'{100.0 * abs(steps[1.0] + steps[0.0]) / abs(steps[0.0]):.2f} %')

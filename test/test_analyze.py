@@ -264,3 +264,153 @@ def test_the_storage_file_alone_is_analysed_with_its_bag_metadata(built_in_bag, 
     whole = analysed[3]
     assert summary['segments'] == whole['segments']
     assert summary['segments'][0]['drive']['amplitude'] == 480.0
+
+
+def record_commanded_run(context, bag, commands, duration, nodes=None, **params):
+    """
+    Record sim_node runs (one per namespace) in process, sending drives over DDS.
+
+    ``nodes`` maps each node's namespace to its own parameters (default: one node, no
+    namespace); ``params`` are those of every node.
+
+    ``commands`` are ``(sim time [s], drive data)``: each is published by a probe node once
+    the first node's simulated time has reached it, and the run goes on once the node has
+    taken it. Vibrometers at 10 kHz keep the bags small.
+    """
+    graph = Graph(context)
+    recorder = BagRecorder(str(bag))
+    try:
+        nodes = nodes or {'': {}}
+        sims = []
+        for ns, own in nodes.items():
+            node = SimNode(context=context, namespace=ns or None, parameter_overrides=overrides(
+                **{'time_mode': 'sim', 'real_time_factor': 1.0,
+                   'vibrometer__sample_rate': 10000.0, 'vibrometer__bandwidth': 2000.0,
+                   **params, **own}))
+            recorder.attach(node)
+            sims.append(graph.add(node))
+        node = sims[0]
+        if commands:
+            probe = graph.add(Node('probe', context=context))
+            pub = probe.create_publisher(Float64MultiArray, 'drive', 10)
+            assert graph.wait_for_subscribers(pub)
+        for k, (when, data) in enumerate(commands, start=1):
+            assert graph.spin_until(lambda: node.model.time >= when, 60.0)
+            pub.publish(Float64MultiArray(data=[float(x) for x in data]))
+            assert graph.spin_until(lambda: node.counts['drive_accepted'] >= k, 30.0)
+        assert graph.spin_until(lambda: min(n.model.time for n in sims) >= duration, 60.0)
+    finally:
+        graph.close()
+        recorder.close()
+
+
+def test_each_motor_of_a_bag_is_analysed_with_its_own_drive_and_model(rclpy_context, tmp_path):
+    # two sim_nodes in one bag: the recorder stores both nodes' parameters
+    bag = tmp_path / 'two'
+    record_commanded_run(rclpy_context, bag, [], 0.3, {
+        '/axis1': {'drive__amplitude': 480.0},
+        '/axis2': {'drive__amplitude': 320.0, 'drive__direction': -1, 'k_theta': 300.0}},
+        drive__frequency=100.0)
+    for ns, volts, direction, params in (('/axis1', 480.0, 1, None),
+                                         ('/axis2', 320.0, -1,
+                                          analyze.default_params().replace(k_theta=300.0))):
+        summary = analyze.analyze_bag(str(bag), str(tmp_path / ns.strip('/')), namespace=ns,
+                                      plots=False)
+        (seg,) = summary['segments']
+        assert seg['drive'] == {'amplitude': volts, 'frequency': 100.0, 'duty': 0.0,
+                                'direction': direction, 'cycles': 0}
+        assert summary['params_source'] == 'bag custom_data'
+        predicted = measure_step(volts, 100.0, 0.0, direction, params=params).mean_step
+        assert summary['predicted_step_rad'] == pytest.approx(predicted, rel=1e-9)
+        assert summary['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
+        assert abs(summary['steps_lost']) < 0.5
+
+
+def test_only_the_motors_own_reports_vote_for_its_regime():
+    # /diagnostics is shared: controller_node and the other motors report there too
+    def report(t, name, **values):
+        return (int(t * 1e9), {name: values})
+
+    own, other = '/axis1/sim_node: motor', '/axis2/sim_node: motor'
+    data = types.SimpleNamespace(namespace='/axis1', diagnostics=[
+        report(0.5, other, regime='slip-slip'), report(0.9, other, regime='slip-slip'),
+        report(0.97, own, regime='stick-slip'),
+        report(1.5, '/axis1/controller_node: piezo_rotor', state='moving'),
+        report(1.97, own, regime='stick-slip'), report(2.97, own, regime='slip-slip')])
+    assert analyze._regime_reported(data, 0, 0.0, 1.0) == 'stick-slip'
+    # the report at 1.97 covers 0.97-1.97, not 1.5-1.97: it straddles the change at 1.5
+    assert analyze._regime_reported(data, 0, 1.5, 3.0) == 'slip-slip'
+
+
+def test_a_sawtooth_after_a_dc_hold_is_measured_once_the_ramp_down_is_over(rclpy_context,
+                                                                           tmp_path):
+    # from a 480 V hold the node ramps to 0 V at dc_slew_rate (48 ms) before the sawtooth
+    bag = tmp_path / 'dc'
+    record_commanded_run(rclpy_context, bag, [(0.2, [480.0, 100.0, 0.0, 1.0])], 0.6,
+                         drive__amplitude=480.0, drive__frequency=0.0)
+    status, _, summary = run_analyze(bag, tmp_path / 'out')
+    assert status == 0
+    hold, seg = summary['segments']
+    assert hold['drive']['frequency'] == 0.0 and seg['drive']['frequency'] == 100.0
+    predicted = measure_step(480.0, 100.0).mean_step
+    assert seg['cycles_measured'] >= 25
+    assert seg['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
+    assert seg['step_spread_rad'] < 0.01 * predicted
+    assert abs(seg['steps_lost']) < 0.5
+
+
+def test_a_burst_is_measured_only_while_it_runs(rclpy_context, tmp_path):
+    # at 100 Hz every 10 ms batch boundary is a period start: the burst starts on arrival
+    bag = tmp_path / 'burst'
+    record_commanded_run(rclpy_context, bag, [(0.2, [480.0, 250.0, 0.0, 1.0, 20.0])], 0.4,
+                         drive__amplitude=480.0, drive__frequency=100.0)
+    status, _, summary = run_analyze(bag, tmp_path / 'out')
+    assert status == 0
+    seg = summary['segments'][1]
+    assert seg['drive']['cycles'] == 20
+    assert 10 <= seg['cycles_measured'] <= 20 - analyze.SKIP_CYCLES
+    predicted = measure_step(480.0, 250.0).mean_step
+    assert seg['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
+    assert abs(seg['steps_lost']) < 0.5
+
+
+def moving_bag(path, n=200):
+    """Write a bag of ``n`` joint states at 500 Hz, the rotor turning at 0.5 rad/s."""
+    with BagRecorder(str(path)) as rec:
+        for k in range(n):
+            js = JointState(name=['piezo_rotor', 'piezo_rotor_stator'],
+                            position=[1e-3 * k, 0.0], velocity=[0.5, 0.0], effort=[0.0, 0.0])
+            js.header.stamp.nanosec = 2_000_000 * k
+            rec.write('/joint_states', js, 1 + k)
+    return path
+
+
+def test_bad_arguments_are_named_before_the_bag_is_read(tmp_path, capsys):
+    missing = str(tmp_path / 'no_such_bag')
+    occupied = tmp_path / 'afile'
+    occupied.write_text('')
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('/**:\n  ros__parameters:\n    k_theta: -1.0\n', encoding='utf-8')
+    bag = moving_bag(tmp_path / 'moving')
+    for args, words in (
+            ([missing, '--output', str(occupied)], ['--output', str(occupied)]),
+            ([missing, '--output', str(tmp_path / 'o'), '--params-file', str(bad)],
+             ['--params-file', str(bad), 'k_theta']),
+            ([str(bag), '--output', str(tmp_path / 'o'), '--namespace', '/axis9'],
+             ["namespace '/axis9'", '/joint_states']),
+            ([str(bag), '--output', str(tmp_path / 'o'), '--joint', 'wrist'],
+             ["'wrist'", 'piezo_rotor, piezo_rotor_stator'])):
+        with pytest.raises(SystemExit) as info:
+            analyze.main(args)
+        assert info.value.code == 2
+        err = capsys.readouterr().err
+        assert all(w in err for w in words), (args, err)
+
+
+def test_a_run_without_a_known_drive_has_an_unknown_regime(tmp_path):
+    summary = analyze.analyze_bag(str(moving_bag(tmp_path / 'moving')), str(tmp_path / 'o'),
+                                  plots=False)
+    (seg,) = summary['segments']
+    assert seg['drive'] is None and seg['average_speed_rad_s'] == pytest.approx(0.5)
+    # the rotor turns: nothing says it was idle
+    assert seg['regime'] == 'unknown'

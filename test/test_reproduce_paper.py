@@ -162,3 +162,15 @@ def test_output_that_is_a_file_exits_2(tmp_path, capsys):
         rp.main(['--output', str(occupied), '--no-figures'])
     assert info.value.code == 2
     assert f'--output {occupied}' in capsys.readouterr().err
+
+
+def test_duty_notes_state_the_fraction_of_the_duty_0_step(reproduction):
+    # "nearly no motion" at 2 % / 98 % must be quantified, not rounded to 0.0 %
+    out, _, _ = reproduction
+    rows = json.loads((out / rp.RESULTS_NAME).read_text(encoding='utf-8'))['rows']
+    duty = {r['case']: r for r in rows if r['figure'] == 'Fig. 10'}
+    d0 = duty['480 Vpp, 100 Hz, duty 0 %']['ours']
+    for d in (1, 2, 98, 99):
+        row = duty[f'480 Vpp, 100 Hz, duty {d} %']
+        stated = float(re.search(r'ours ([-+.\deE]+) % of the duty-0 step', row['note']).group(1))
+        assert stated == pytest.approx(100.0 * abs(row['ours']) / abs(d0), rel=0.01), row['note']
