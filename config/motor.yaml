@@ -40,6 +40,7 @@
       noise_density: 0.0              # velocity noise density [(m/s)/sqrt(Hz)]
       bandwidth: 20000.0              # vibrometer low-pass bandwidth [Hz]
       seed: 0                         # seed of the vibrometer noise generator [-]
+      oversampling: 8                 # rotor-angle samples per sample (anti-aliasing) [count]
     integrator:
       max_step: 3.0e-6                # largest step of the fast integrator [s]
       torque_step: 4.0e-4             # largest friction-torque change between steps [N·m]

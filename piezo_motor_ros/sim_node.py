@@ -70,7 +70,8 @@ the amplitude of the active or pending drive). Node parameters: :data:`NODE_PARA
 read-only ones (set at start-up only) are ``joint_name``, ``time_mode``, ``max_frequency``,
 ``load_torque`` (the start-up load; change it on the ``load_torque`` topic), ``drive.*`` (the
 start-up drive; change it on the ``drive`` topic), ``vibrometer.sample_rate``, ``.radius``,
-``.bandwidth``, ``.seed`` and ``integrator.batch_rate``. Changeable: ``publish_rate``,
+``.bandwidth``, ``.seed``, ``.oversampling`` and ``integrator.batch_rate``.
+Changeable: ``publish_rate``,
 ``real_time_factor``, ``dc_slew_rate``, ``vibrometer.noise_density``, ``integrator.max_step``,
 ``integrator.torque_step`` and the model. Floating-point parameters also accept integer values
 (``ros2 param set ... publish_rate 1000`` works). A new ``dc_slew_rate`` also applies to a
@@ -122,7 +123,7 @@ from piezo_motor_ros.drive import DriveCommand, DriveError, MAX_CYCLES, MIN_FREQ
 from piezo_motor_ros.model import (DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MAX_LOAD_TORQUE,
                                    MotorModel)
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
+from piezo_motor_ros.vibrometer import DEFAULT_OVERSAMPLING, encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -313,8 +314,13 @@ NODE_PARAMETERS = {p.name: p for p in (
        read_only=True, min_exclusive=True),
     _p('vibrometer.noise_density', 0.0, '(m/s)/sqrt(Hz)', 'white velocity noise density',
        0.0, 1.0),
-    _p('vibrometer.bandwidth', 20000.0, 'Hz', 'vibrometer low-pass bandwidth (< '
-       'sample_rate / 2)', 0.0, 5e6, read_only=True, min_exclusive=True),
+    _p('vibrometer.bandwidth', 20000.0, 'Hz', 'vibrometer low-pass bandwidth (>= '
+       'sample_rate / 1000 and < sample_rate / 2)', 0.0, 5e6, read_only=True,
+       min_exclusive=True),
+    _p('vibrometer.oversampling', DEFAULT_OVERSAMPLING, 'count', 'rotor-angle samples per '
+       'vibrometer sample, the anti-aliasing grid (1 = interval means only: cheaper, but '
+       'slip transients near multiples of sample_rate fold into the band)', 1, 64,
+       read_only=True),
     _p('vibrometer.seed', 0, '', 'seed of the vibrometer noise', 0, _INT32_MAX,
        read_only=True),
     _p('integrator.max_step', fast.DEFAULT_MAX_STEP, 's', 'largest step of the fast '
@@ -493,7 +499,8 @@ class SimNode(Node):
         try:
             self._vib = Vibrometer(cfg['vibrometer.sample_rate'], cfg['vibrometer.radius'],
                                    cfg['vibrometer.noise_density'],
-                                   cfg['vibrometer.bandwidth'], cfg['vibrometer.seed'])
+                                   cfg['vibrometer.bandwidth'], cfg['vibrometer.seed'],
+                                   oversampling=cfg['vibrometer.oversampling'])
         except ValueError as error:
             raise ParameterError('vibrometer.*', None, 'consistent vibrometer settings',
                                  str(error)) from None
@@ -702,7 +709,9 @@ class SimNode(Node):
         n_vib = vib_t.size
         if n_vib:
             chunk = self._vib.process(columns[0, :n_vib])
-            self._vib_pub.publish(encode_chunk(chunk))
+            # a batch shorter than a sample interval completes no sample: nothing to send
+            if len(chunk):
+                self._vib_pub.publish(encode_chunk(chunk))
         self._publish_joint_states(js_t, columns[:, n_vib:])
         self._js_next = js_next
         return True

@@ -8,22 +8,35 @@ v = r * omega_rotor [m/s] and, through its displacement decoder, d = r * theta_r
 Sample k of the stream lies at t_k = k / fs of simulated time (k = 0 at the start of the run,
 fs the sample rate). The instrument is modelled as:
 
-1. **Anti-aliasing by interval averaging.** Sample k carries the exact mean velocity over the
-   preceding sample interval, ``r (theta(t_k) - theta(t_{k-1})) fs``: a causal boxcar filter of
-   length 1/fs (a real anti-alias filter: zeros at every multiple of fs, so the stator's
-   59 kHz ringing and the slip transients cannot fold onto low frequencies as point sampling
-   would make them). The integrator lands exactly on every t_k, so no finer grid is needed.
-   Its delay is 1/(2 fs) (5 µs at 100 kHz); stamps are the sample times t_k.
+1. **Anti-aliasing by oversampling.** The rotor angle is taken on a grid M = ``oversampling``
+   (:data:`DEFAULT_OVERSAMPLING` = 8) times finer than the output, ``t_j = j / (M fs)``, and
+   each fine sample carries the exact mean velocity over its fine interval,
+   ``r (theta(t_j) - theta(t_{j-1})) M fs``. The output low-pass (3.) runs on the fine grid, and
+   output sample k is the mean of the filtered velocity over its sample interval
+   ``(t_{k-1}, t_k]`` (a boxcar with zeros at every multiple of fs) together with the filtered
+   displacement at t_k. The velocity response is ``sinc(f / fs) |H(f)|`` exactly (H the
+   Butterworth at the fine rate). Why the finer grid: an angle taken only at the t_k (the
+   interval mean alone) folds whatever the rotor does near multiples of fs into the band with
+   the boxcar's sidelobes alone (0.23 at fs - bw for bw = fs / 5), and the slip transients of a
+   4 kHz drive have as much velocity at 80-120 kHz as in the band: a third of the 0-20 kHz
+   signal at 100 kHz was aliasing. On the fine grid the Butterworth cuts that content before
+   the output grid takes it ((bw / (fs - bw))^4, 0.4 % at 80 kHz), and what lies near
+   multiples of M fs folds with at most ``bw / (M fs)``. Delay: 1/(2 fs) of the boxcar plus the
+   filter's; stamps are the sample times t_k.
 2. **Noise.** White velocity noise of one-sided density ``noise_density`` [(m/s)/sqrt(Hz)],
-   i.e. a per-sample standard deviation ``noise_density * sqrt(fs / 2)``, from a seeded
-   ``numpy.random.Generator`` (reproducible). The displacement carries its integral (a random
-   walk), as a displacement obtained from the velocity decoder would.
+   i.e. a standard deviation ``noise_density * sqrt(M fs / 2)`` per fine sample, from a seeded
+   ``numpy.random.Generator`` (reproducible); the filter and the boxcar pass it at that density
+   (times ``sinc(f / fs) |H(f)|``). The displacement carries its integral (a random walk), as a
+   displacement obtained from the velocity decoder would.
 3. **Bandwidth.** A 4th-order Butterworth low-pass at ``bandwidth`` (-3 dB) [Hz], as the LDV's
-   output filter, applied to velocity and displacement alike. Since the same linear filter acts
-   on both, ``v_k = (d_k - d_{k-1}) fs`` holds for the outputs exactly as for the inputs: the
+   output filter, applied to velocity and displacement alike, each section scaled to a DC gain
+   of exactly 1 (with the coefficients as rounded, so a constant or a ramp passes without a
+   bias even when ``bandwidth`` is far below fs). Since the same linear filter acts on both,
+   ``v_k = (d_k - d_{k-1}) fs`` holds for the outputs exactly as for the inputs: the
    integrated velocity is the displacement.
-4. **Stream continuity.** Filter states, the previous angle and the noise integral carry over
-   from batch to batch, so any split of a run into batches gives the same samples.
+4. **Stream continuity.** Filter states, the previous angle, the noise integral and the fine
+   samples of a sample interval that a batch ends in carry over from batch to batch, so any
+   split of a run into batches gives bit for bit the same samples.
 
 A reset of the motor ("position to 0") re-zeroes the LDV too (:meth:`Vibrometer.rebase`): no
 velocity spike, and the displacement restarts at r * theta.
@@ -77,8 +90,48 @@ SAMPLE_LABEL = 'sample'
 QUANTITIES = (('tangential_velocity', 'm/s'), ('tangential_displacement', 'm'))
 #: Order of the Butterworth output low-pass.
 FILTER_ORDER = 4
+#: Fine samples of the rotor angle per output sample (anti-aliasing; see the module notes).
+DEFAULT_OVERSAMPLING = 8
+#: Smallest bandwidth / sample_rate. Below it the filter's poles crowd z = 1 and the rounding
+#: in its recursion grows as (sample_rate / bandwidth)^2: 1e-7 relative at 1e-4 (a resting
+#: rotor read 1e-7 off, a constant velocity 1e-7 low), below 1e-9 at this limit; at 1e-7
+#: scipy's design itself had a DC gain 6e-5 off, and at 1e-10 it fails (singular matrix).
+MIN_RELATIVE_BANDWIDTH = 1e-3
+#: Largest sample rate [Hz]: stamps are whole nanoseconds, and must differ from sample to
+#: sample.
+MAX_SAMPLE_RATE = 1e9
 
 _NS_PER_S = 1_000_000_000
+
+
+def _offset_ns(index, sample_rate):
+    """Return the time of sample(s) ``index`` after the origin [ns], rounded (int64)."""
+    # the one rounding of every stamp: the encoder and decode_chunks agree on each sample's
+    # stamp whatever the chunk boundaries (rounding first_stamp and i / fs apart would not)
+    return np.rint(np.asarray(index, dtype=np.float64) / sample_rate * _NS_PER_S).astype(
+        np.int64)
+
+
+def _unit_dc_filter(bandwidth, fs):
+    """
+    Return the Butterworth low-pass as sections of DC gain 1, and its unit steady state.
+
+    Returns
+    -------
+    sos, zi_unit : numpy.ndarray
+        Second-order sections (as :func:`scipy.signal.butter`) and the filter state of a
+        unit input held forever (as :func:`scipy.signal.sosfilt_zi`).
+
+    """
+    sos = signal.butter(FILTER_ORDER, bandwidth, btype='low', fs=fs, output='sos')
+    # Far below fs the poles sit near z = 1 and sum(a) = 1 + a1 + a2 is a small difference of
+    # rounded coefficients: butter's gain is then off (3 % at bandwidth / fs = 1e-8). Scaling
+    # b to the rounded a makes the DC gain 1 for the filter actually run.
+    sos[:, :3] /= (np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1))[:, None]
+    # steady state of the transposed direct form II for x = y = 1, in closed form (sosfilt_zi
+    # solves an ill-conditioned system there): z0 = y - b0 x, z1 = b2 x - a2 y
+    zi_unit = np.column_stack((1.0 - sos[:, 0], sos[:, 2] - sos[:, 5]))
+    return sos, zi_unit
 
 
 def _number(field, value, allowed, ok):
@@ -138,19 +191,22 @@ class Vibrometer:
     Parameters
     ----------
     sample_rate : float
-        Sample rate fs [Hz], > 0.
+        Sample rate fs [Hz], > 0 and <= :data:`MAX_SAMPLE_RATE` (1 GHz).
     radius : float
         Radius of the measured spot on the rotor [m], > 0 and <= 1.
     noise_density : float
         One-sided white velocity noise density [(m/s)/sqrt(Hz)], >= 0.
     bandwidth : float
-        -3 dB frequency of the output low-pass [Hz], > 0 and < fs / 2.
+        -3 dB frequency of the output low-pass [Hz], >= fs * :data:`MIN_RELATIVE_BANDWIDTH`
+        (fs / 1000) and < fs / 2.
     seed : int
         Seed of the noise generator, >= 0.
     theta0 : float
         Rotor angle at t = 0 [rad] (the motor is taken to be at rest before).
     origin_ns : int
         ROS time of simulated time 0 [ns]; chunk stamps are ``origin_ns + k / fs``.
+    oversampling : int
+        Fine samples of the rotor angle per output sample (M of the module notes), >= 1.
 
     Raises
     ------
@@ -160,24 +216,36 @@ class Vibrometer:
     """
 
     def __init__(self, sample_rate=100e3, radius=1e-3, noise_density=0.0, bandwidth=20e3,
-                 seed=0, theta0=0.0, origin_ns=0):
-        self._fs = _number('sample_rate', sample_rate, '> 0 Hz', lambda v: v > 0.0)
+                 seed=0, theta0=0.0, origin_ns=0, oversampling=DEFAULT_OVERSAMPLING):
+        self._fs = _number('sample_rate', sample_rate, f'> 0 and <= {MAX_SAMPLE_RATE:g} Hz',
+                           lambda v: 0.0 < v <= MAX_SAMPLE_RATE)
         self._radius = _number('radius', radius, '> 0 and <= 1 m', lambda v: 0.0 < v <= 1.0)
         self.noise_density = noise_density
         nyquist = self._fs / 2.0
+        lowest = self._fs * MIN_RELATIVE_BANDWIDTH
         self._bandwidth = _number('bandwidth', bandwidth,
-                                  f'> 0 and < sample_rate / 2 = {nyquist:g} Hz',
-                                  lambda v: 0.0 < v < nyquist)
+                                  f'>= sample_rate / {1 / MIN_RELATIVE_BANDWIDTH:g} = '
+                                  f'{lowest:g} Hz and < sample_rate / 2 = {nyquist:g} Hz',
+                                  lambda v: lowest <= v < nyquist)
         if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or seed < 0:
             raise ValueError(f"vibrometer 'seed' = {seed!r} is invalid: must be an integer "
                              '>= 0')
         self._seed = int(seed)
+        if (isinstance(oversampling, bool) or not isinstance(oversampling, numbers.Integral)
+                or oversampling < 1):
+            raise ValueError(f"vibrometer 'oversampling' = {oversampling!r} is invalid: must "
+                             'be an integer >= 1')
+        self._m = int(oversampling)
+        self._fs_fine = self._m * self._fs
         self.origin_ns = int(origin_ns)
         self._rng = np.random.default_rng(self._seed)
-        self._sos = signal.butter(FILTER_ORDER, self._bandwidth, btype='low', fs=self._fs,
-                                  output='sos')
-        self._zi_unit = signal.sosfilt_zi(self._sos)
+        self._sos, self._zi_unit = _unit_dc_filter(self._bandwidth, self._fs_fine)
         self._next = 0
+        # fine samples: the next index j to hand out, and the filtered velocity and
+        # displacement of the sample interval a batch ended in (fewer than M), completed next
+        self._fine_next = 0
+        self._open_v = np.empty(0)
+        self._open_d = np.empty(0)
         self._zi_v = np.zeros_like(self._zi_unit)
         self.rebase(theta0)
 
@@ -213,6 +281,11 @@ class Vibrometer:
                                       lambda v: v >= 0.0)
 
     @property
+    def oversampling(self):
+        """Fine samples of the rotor angle per output sample."""
+        return self._m
+
+    @property
     def next_index(self):
         """Index of the next sample to be produced."""
         return self._next
@@ -237,7 +310,7 @@ class Vibrometer:
 
     def sample_times(self, t_end):
         """
-        Return the times of the samples not produced yet that lie at or before ``t_end``.
+        Return the times at which :meth:`process` needs the rotor angle next, up to ``t_end``.
 
         Parameters
         ----------
@@ -247,24 +320,27 @@ class Vibrometer:
         Returns
         -------
         numpy.ndarray
-            Times [s] of samples ``next_index, next_index + 1, ...`` up to ``t_end``
-            (possibly empty); feed the rotor angle at these times to :meth:`process`.
+            Times [s] on the fine grid ``j / (oversampling * sample_rate)`` not handed out
+            yet, at or before ``t_end`` (possibly empty). A span that ends inside a sample
+            interval hands out the interval's first fine times now (the model cannot go back
+            for them): that sample comes with the next span. Feed the rotor angle at these
+            times to :meth:`process`.
 
         """
-        last = int(math.floor(t_end * self._fs))
-        # the float estimate can be off by one: decide with the exact sample times
-        while (last + 1) / self._fs <= t_end:
+        last = int(math.floor(t_end * self._fs_fine))
+        # the float estimate can be off by one: decide with the times handed out
+        while (last + 1) / self._fs_fine <= t_end:
             last += 1
-        while last >= self._next and last / self._fs > t_end:
+        while last >= self._fine_next and last / self._fs_fine > t_end:
             last -= 1
-        if last < self._next:
+        if last < self._fine_next:
             return np.empty(0)
-        return np.arange(self._next, last + 1, dtype=np.float64) / self._fs
+        return np.arange(self._fine_next, last + 1, dtype=np.float64) / self._fs_fine
 
     # ---------------------------------------------------------------- signal
     def process(self, theta):
         """
-        Turn the rotor angle at the next samples into a chunk of LDV output.
+        Turn the rotor angle at the next fine times into a chunk of LDV output.
 
         Parameters
         ----------
@@ -274,7 +350,8 @@ class Vibrometer:
         Returns
         -------
         Chunk
-            The samples, with indices from :attr:`next_index` on.
+            The samples whose interval is complete, with indices from :attr:`next_index` on
+            (empty when the angles do not complete one).
 
         Raises
         ------
@@ -286,28 +363,42 @@ class Vibrometer:
         if not np.all(np.isfinite(theta)):
             raise ValueError('vibrometer input rotor angle is not finite')
         first = self._next
-        n = theta.size
-        stamp = self.origin_ns + round(first / self._fs * _NS_PER_S)
-        if n == 0:
+        m = self._m
+        stamp = self.origin_ns + int(_offset_ns(first, self._fs))
+        if theta.size == 0:
             return Chunk(stamp, self._fs, first, np.empty(0), np.empty(0), self._radius,
                          self._bandwidth, self._noise_density)
+        fine = theta.size
+        if self._fine_next == 0:
+            # sample 0 (t = 0) needs only theta(0): the motor rests at theta0 over its interval
+            theta = np.concatenate((np.full(m - 1, self._theta_prev), theta))
         d_raw = self._radius * theta
-        v_raw = np.empty(n)
+        v_raw = np.empty(theta.size)
         v_raw[0] = d_raw[0] - self._radius * self._theta_prev
         v_raw[1:] = np.diff(d_raw)
-        v_raw *= self._fs
+        v_raw *= self._fs_fine
         if self._noise_density > 0.0:
-            noise = self._rng.normal(0.0, self._noise_density * math.sqrt(self._fs / 2.0), n)
+            noise = self._rng.normal(0.0, self._noise_density * math.sqrt(self._fs_fine / 2.0),
+                                     theta.size)
             v_raw += noise
-            walk = self._walk + np.cumsum(noise) / self._fs
-            d_raw += walk
-            self._walk = float(walk[-1])
+            # cumsum from the carried sum (a running sum, not one restarted per batch plus an
+            # offset): the same additions in the same order, whatever the batch boundaries
+            total = np.cumsum(np.concatenate(([self._noise_sum], noise)))[1:]
+            d_raw += total / self._fs_fine
+            self._noise_sum = float(total[-1])
         velocity, self._zi_v = signal.sosfilt(self._sos, v_raw, zi=self._zi_v)
         displacement, self._zi_d = signal.sosfilt(self._sos, d_raw, zi=self._zi_d)
         self._theta_prev = float(theta[-1])
+        self._fine_next += fine
+        velocity = np.concatenate((self._open_v, velocity))
+        displacement = np.concatenate((self._open_d, displacement))
+        n = velocity.size // m
+        self._open_v, self._open_d = velocity[n * m:], displacement[n * m:]
         self._next = first + n
-        return Chunk(stamp, self._fs, first, velocity, displacement, self._radius,
-                     self._bandwidth, self._noise_density)
+        # sample k: mean filtered velocity over its interval, filtered displacement at t_k
+        return Chunk(stamp, self._fs, first, velocity[:n * m].reshape(n, m).mean(axis=1),
+                     displacement[m - 1:n * m:m].copy(), self._radius, self._bandwidth,
+                     self._noise_density)
 
     def rebase(self, theta):
         """
@@ -325,7 +416,7 @@ class Vibrometer:
 
         """
         self._theta_prev = _number('theta', theta, '(finite, rad)', lambda v: True)
-        self._walk = 0.0
+        self._noise_sum = 0.0
         # the displacement filter restarts settled at the new value: no ringing
         self._zi_d = self._zi_unit * (self._radius * self._theta_prev)
 
@@ -497,10 +588,13 @@ def decode_chunks(msgs):
     fs = chunks[0].sample_rate
     chunks.sort(key=lambda c: c.first_index)
     step_ns = _NS_PER_S / fs
-    offsets = [np.arange(len(c)) for c in chunks]
-    index = np.concatenate([c.first_index + i for c, i in zip(chunks, offsets)])
-    stamp = np.concatenate([c.stamp_ns + np.rint(i * step_ns).astype(np.int64)
-                            for c, i in zip(chunks, offsets)])
+    indices = [c.first_index + np.arange(len(c), dtype=np.int64) for c in chunks]
+    index = np.concatenate(indices)
+    # the stamp of sample k is origin + the rounded k / fs (as the encoder rounds the first
+    # one), not first_stamp + a rounded i / fs: two roundings would move a sample's stamp by
+    # 1 ns with the chunk boundaries at rates that do not divide 1 s into whole nanoseconds
+    stamp = np.concatenate([c.stamp_ns - _offset_ns(c.first_index, fs) + _offset_ns(k, fs)
+                            for c, k in zip(chunks, indices)])
     velocity = np.concatenate([c.velocity for c in chunks])
     displacement = np.concatenate([c.displacement for c in chunks])
     starts = np.array([c.first_index for c in chunks], dtype=np.int64)

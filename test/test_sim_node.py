@@ -18,7 +18,7 @@ from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.params import load_params, MotorParams, read_ros_parameters
 from piezo_motor_ros.sim_node import MAX_BATCHES_PER_CALLBACK, MAX_PUBLISH_RATE, SimNode
-from piezo_motor_ros.vibrometer import decode_chunks
+from piezo_motor_ros.vibrometer import decode_chunks, parse_chunk
 import pytest
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParametersAtomically
@@ -455,6 +455,36 @@ def test_vibrometer_stream_has_no_gap_and_integrates_to_the_joint_motion(graph):
     assert integral == pytest.approx(travelled, rel=0.01)
 
 
+def test_vibrometer_oversampling_is_a_start_up_setting_and_no_empty_chunk_is_sent(graph):
+    probe = _probe(graph)
+    chunks = Recorder(probe, Float64MultiArray, '/vibrometer')
+    plain = SimNode(context=graph.context,
+                    parameter_overrides=overrides(vibrometer__oversampling=1))
+    try:
+        assert plain._vib.oversampling == 1
+        descriptor = plain.describe_parameter('vibrometer.oversampling')
+        assert descriptor.read_only
+        assert (descriptor.integer_range[0].from_value,
+                descriptor.integer_range[0].to_value) == (1, 64)
+    finally:
+        plain.destroy_node()
+    # 10 Hz, 8 angles per sample: nine batches of ten take angles but complete no sample,
+    # and must send nothing
+    node = _sim_node(graph, **SIM, **FORWARD, vibrometer__sample_rate=10.0,
+                     vibrometer__bandwidth=2.0)
+    assert node._vib.oversampling == 8
+    _wait_matched(node._vib_pub)
+    assert graph.spin_until(lambda: node.model.time >= 1.0, 30.0)
+    graph.spin_for(0.1)
+    assert all(len(parse_chunk(m)) > 0 for m in chunks.msgs)
+    series = decode_chunks(list(chunks.msgs))
+    assert series.gaps.shape == (0, 2) and series.index[0] == 0
+    assert series.index.size >= 10
+    with pytest.raises(ParameterException, match='vibrometer.oversampling'):
+        SimNode(context=graph.context,
+                parameter_overrides=overrides(vibrometer__oversampling=0))
+
+
 # ------------------------------------------------------------------ bad input
 def _fuzz_drive(rng):
     """Return (data, valid) for one drive message."""
@@ -654,7 +684,8 @@ def test_shipped_params_file_is_valid_and_fully_used(graph):
     assert read_only == {'joint_name', 'time_mode', 'max_frequency', 'load_torque',
                          'drive.amplitude', 'drive.frequency', 'drive.duty', 'drive.direction',
                          'drive.cycles', 'vibrometer.sample_rate', 'vibrometer.radius',
-                         'vibrometer.bandwidth', 'vibrometer.seed', 'integrator.batch_rate'}
+                         'vibrometer.bandwidth', 'vibrometer.seed', 'vibrometer.oversampling',
+                         'integrator.batch_rate'}
 
 
 # ------------------------------------------------------------------ graph

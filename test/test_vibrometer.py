@@ -2,11 +2,13 @@
 The LDV signal model and its chunk encoding, against closed-form results.
 
 Reference results: the interval-averaged velocity of a sampled sine is the sine times
-sinc(f / fs) (the difference operator's gain), a bilinear Butterworth of order N has
-|H|^2 = 1 / (1 + (tan(pi f / fs) / tan(pi fc / fs))^(2N)), and a unit-DC-gain filter lags a
-ramp by its DC group delay.
+sinc(f / fs) (the difference operator's gain), a bilinear Butterworth of order N at the fine
+rate M fs has |H|^2 = 1 / (1 + (tan(pi f / (M fs)) / tan(pi fc / (M fs)))^(2N)), a tone at f
+shows at its alias with the gain sinc(f / fs) |H(f)| of the true f, and a unit-DC-gain filter
+lags a ramp by its DC group delay.
 """
 
+from fractions import Fraction
 import math
 
 import numpy as np
@@ -21,9 +23,11 @@ from std_msgs.msg import Float64MultiArray
 FS = 100e3
 BW = 20e3
 R = 1e-3
+_NS = 1_000_000_000
+FINE = FS * vibrometer.DEFAULT_OVERSAMPLING
 
 
-def _butter_gain(f, fc=BW, fs=FS, order=vibrometer.FILTER_ORDER):
+def _butter_gain(f, fc=BW, fs=FINE, order=vibrometer.FILTER_ORDER):
     ratio = math.tan(math.pi * f / fs) / math.tan(math.pi * fc / fs)
     return 1.0 / math.sqrt(1.0 + ratio ** (2 * order))
 
@@ -54,8 +58,8 @@ def test_constant_velocity_and_ramp_lag():
     settled = series.t > 2e-3
     np.testing.assert_allclose(series.velocity[settled], R * omega, rtol=1e-12)
     # a ramp through a unit-DC-gain filter lags by the DC group delay
-    _, delay = signal.group_delay(signal.sos2tf(vib._sos), w=[1e-6], fs=FS)
-    lag = delay[0] / FS
+    _, delay = signal.group_delay(signal.sos2tf(vib._sos), w=[1e-6], fs=FINE)
+    lag = delay[0] / FINE
     np.testing.assert_allclose(series.displacement[settled],
                                R * omega * (series.t[settled] - lag), rtol=1e-9)
 
@@ -71,7 +75,10 @@ def test_passband_gain_is_sinc_times_butterworth(f):
     assert _amplitude(tail, f) == pytest.approx(expected, rel=2e-3)
 
 
-@pytest.mark.parametrize('f_in', [99e3, 60e3])
+# 80 and 90 kHz fold onto 20 and 10 kHz, where the interval mean alone (the angle taken only
+# at the output samples) let 0.234 and 0.109 of them through, the Butterworth after it nothing
+# of that: the slip transients of a 4 kHz drive have as much velocity there as in the band
+@pytest.mark.parametrize('f_in', [99e3, 90e3, 80e3, 60e3])
 def test_tones_above_nyquist_are_suppressed_not_aliased(f_in):
     amp = 0.2
     w = 2 * np.pi * f_in
@@ -80,10 +87,11 @@ def test_tones_above_nyquist_are_suppressed_not_aliased(f_in):
     alias = abs(f_in - FS * round(f_in / FS))
     tail = series.velocity[series.t >= 0.01][:int(0.04 * FS)]
     got = _amplitude(tail, alias)
-    # point sampling would show the full amplitude R * amp at the alias frequency
-    expected = R * amp * abs(np.sinc(f_in / FS)) * _butter_gain(alias)
+    # point sampling would show the full amplitude R * amp at the alias frequency; the
+    # Butterworth on the fine grid cuts the tone at its true frequency before it folds
+    expected = R * amp * abs(np.sinc(f_in / FS)) * _butter_gain(f_in)
     assert got == pytest.approx(expected, rel=0.05)
-    assert got < 0.011 * R * amp
+    assert got < 0.006 * R * amp
 
 
 def _steps(t):
@@ -93,10 +101,13 @@ def _steps(t):
                                                    1e-3 - 5.5e-3 * (phase - 0.9))
 
 
-def test_any_batch_split_gives_the_same_stream():
+@pytest.mark.parametrize('noise', [1e-6, 1e-5])
+def test_any_batch_split_gives_the_same_stream(noise):
+    # bit for bit, the noisy displacement too: its integral is one running sum (a cumsum
+    # restarted in every batch plus the carried walk rounds differently)
     rng = np.random.default_rng(3)
-    whole = _run(Vibrometer(FS, R, 1e-6, BW, seed=7), _steps, 0.1, batch=0.1)
-    vib = Vibrometer(FS, R, 1e-6, BW, seed=7)
+    whole = _run(Vibrometer(FS, R, noise, BW, seed=7), _steps, 0.1, batch=0.1)
+    vib = Vibrometer(FS, R, noise, BW, seed=7)
     chunks, t = [], 0.0
     while t < 0.1:
         t = min(t + rng.uniform(1e-6, 7e-3), 0.1)
@@ -105,7 +116,7 @@ def test_any_batch_split_gives_the_same_stream():
     np.testing.assert_array_equal(split.index, whole.index)
     np.testing.assert_array_equal(split.index, np.arange(int(0.1 * FS) + 1))
     np.testing.assert_array_equal(split.velocity, whole.velocity)
-    np.testing.assert_allclose(split.displacement, whole.displacement, rtol=0, atol=1e-18)
+    np.testing.assert_array_equal(split.displacement, whole.displacement)
 
 
 @pytest.mark.parametrize('noise', [0.0, 1e-5])
@@ -123,12 +134,15 @@ def test_integrated_velocity_is_the_displacement(noise):
 
 def test_noise_density_and_seed():
     density = 2e-6
-    n = 1 << 17
+    t_end = (1 << 17) / FS
     vib = Vibrometer(FS, R, density, BW, seed=11)
+    n = vib.sample_times(t_end).size
     chunk = vib.process(np.zeros(n))
     f, psd = signal.welch(chunk.velocity[1000:], fs=FS, nperseg=4096)
     band = (f > 200.0) & (f < 5000.0)
-    assert np.mean(psd[band]) == pytest.approx(density ** 2, rel=0.05)
+    # white at the density, through the boxcar and the filter
+    shape = np.array([(np.sinc(x / FS) * _butter_gain(x)) ** 2 for x in f[band]])
+    np.testing.assert_allclose(np.mean(psd[band] / shape), density ** 2, rtol=0.05)
     again = Vibrometer(FS, R, density, BW, seed=11).process(np.zeros(n))
     other = Vibrometer(FS, R, density, BW, seed=12).process(np.zeros(n))
     np.testing.assert_array_equal(again.velocity, chunk.velocity)
@@ -147,15 +161,54 @@ def test_rebase_after_reset_has_no_spike():
 
 def test_sample_grid_is_exact_and_contiguous():
     vib = Vibrometer(3e4 + 1.0 / 3.0, R, 0.0, 1e4)
-    got = []
+    m = vib.oversampling
+    got, fine = [], 0
     for t_end in np.sort(np.random.default_rng(5).uniform(0.0, 0.05, 40)):
         times = vib.sample_times(t_end)
         got.append(times)
         assert times.size == 0 or times[-1] <= t_end
         vib.process(np.zeros(times.size))
+        fine += times.size
+        # sample k is out once its interval is, up to fine time j = k m, and no sooner
+        assert vib.next_index == (fine - 1) // m + 1
     times = np.concatenate(got)
-    k = np.arange(times.size)
-    np.testing.assert_array_equal(times, k / vib.sample_rate)
+    j = np.arange(times.size)
+    np.testing.assert_array_equal(times, j / (m * vib.sample_rate))
+
+
+def test_a_batch_ending_inside_a_sample_interval_never_asks_for_a_past_time():
+    # the fine times of the interval a batch ends in are handed out with that batch (the
+    # model has passed them when the next batch starts); the sample follows with the next
+    vib = Vibrometer(FS, R, 0.0, BW)
+    t_model, chunks = -math.inf, []
+    for t_end in np.concatenate(([0.0], np.cumsum(np.random.default_rng(8).uniform(
+            1e-6, 3e-4, 200)))):
+        times = vib.sample_times(t_end)
+        assert times.size == 0 or times[0] > t_model
+        chunks.append(vib.process(0.37 * times))
+        t_model = t_end
+    series = decode_chunks(chunks)
+    np.testing.assert_array_equal(series.index, np.arange(vib.next_index))
+    np.testing.assert_allclose(series.velocity[series.t > 2e-3], R * 0.37, rtol=1e-12)
+
+
+def test_decoded_stamps_do_not_depend_on_the_chunk_boundaries():
+    # 1e9 / fs = 33332.96... ns: sample k is stamped origin + round(k / fs), exactly, however
+    # the run was split into chunks (not first_stamp + round(i / fs): 1 ns off at times)
+    fs = 3e4 + 1.0 / 3.0
+    origin = 1_734_000_000_123_456_789
+    decoded = []
+    for batch in (0.1, 0.0037):
+        vib = Vibrometer(fs, R, 0.0, 1e4, origin_ns=origin)
+        chunks, t = [], 0.0
+        while t < 0.1:
+            t = min(t + batch, 0.1)
+            chunks.append(encode_chunk(vib.process(np.zeros(vib.sample_times(t).size))))
+        decoded.append(decode_chunks(chunks))
+    exact = [origin + round(k * _NS / Fraction(fs)) for k in decoded[0].index.tolist()]
+    assert decoded[0].index.size == 3001
+    np.testing.assert_array_equal(decoded[0].stamp_ns, exact)
+    np.testing.assert_array_equal(decoded[1].stamp_ns, exact)
 
 
 def _chunks(n_chunks=6, size=1000, origin_ns=1_734_000_000_123_456_789):
@@ -239,6 +292,10 @@ def test_a_restarted_stream_in_the_same_messages_is_an_error_not_duplicates(seco
     ({'radius': 0.0}, 'radius'),
     ({'noise_density': -1e-6}, 'noise_density'),
     ({'bandwidth': 50e3}, 'bandwidth'),
+    ({'sample_rate': 1e7, 'bandwidth': 1.0}, 'bandwidth'),  # below sample_rate / 1000
+    ({'sample_rate': 1e7, 'bandwidth': 1e-3}, 'bandwidth'),  # was "Singular matrix"
+    ({'sample_rate': 2e9, 'bandwidth': 1e8}, 'sample_rate'),  # stamps 0.5 ns apart
+    ({'oversampling': 0}, 'oversampling'),
     ({'bandwidth': 'fast'}, 'bandwidth'),
     ({'seed': -1}, 'seed'),
     ({'theta0': math.nan}, 'theta'),
@@ -265,3 +322,18 @@ def test_rebase_to_a_non_finite_angle_is_refused_and_the_stream_stays_valid():
         vib.rebase(math.nan)
     times = vib.sample_times(1e-3)
     assert np.all(np.isfinite(vib.process(np.zeros(times.size)).displacement))
+
+
+def test_lowest_bandwidth_reads_rest_and_constant_velocity_exactly():
+    # bandwidth = sample_rate / 1000: the filter still has DC gain 1 and settles on the input
+    fs, theta0, omega = 1e4, 100.0, 0.5
+    vib = Vibrometer(fs, R, 0.0, fs * vibrometer.MIN_RELATIVE_BANDWIDTH, theta0=theta0)
+    sos = vib._sos
+    np.testing.assert_allclose(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1), 1.0,
+                               rtol=1e-15)
+    rest = vib.process(np.full(vib.sample_times(1.0).size, theta0))
+    np.testing.assert_allclose(rest.displacement, R * theta0, rtol=1e-9)
+    np.testing.assert_allclose(rest.velocity, 0.0, rtol=0, atol=1e-15)
+    vib = Vibrometer(fs, R, 0.0, fs * vibrometer.MIN_RELATIVE_BANDWIDTH, theta0=theta0)
+    moving = vib.process(theta0 + omega * vib.sample_times(4.0))  # 40 / bandwidth
+    np.testing.assert_allclose(moving.velocity[-100:], R * omega, rtol=1e-8)
