@@ -401,26 +401,6 @@ static inline void record_samples(double *out, const double *st, Py_ssize_t ns, 
     }
 }
 
-/*
- * Record the rotor angle at every pending angle time at or before t1 (to rounding), on the cubic
- * Hermite through the step's ends (t0, y0) and (t1, y1): the step does not have to end on them.
- * Inside a step the scheme's rotor moves under a constant torque (a parabola, plus the small
- * first-moment shift), which the cubic through both ends' angles and velocities follows.
- */
-static inline void record_angles(double *aout, const double *at, Py_ssize_t na, Py_ssize_t *ja,
-                                 double t0, const double *y0, double t1, const double *y1)
-{
-    double h = t1 - t0;
-    while (*ja < na && at[*ja] <= t1 + 1e-15 * fabs(t1)) {
-        double s = h > 0.0 ? (at[*ja] - t0) / h : 1.0;
-        s = s < 0.0 ? 0.0 : (s > 1.0 ? 1.0 : s);
-        double s2 = s * s, s3 = s2 * s;
-        aout[*ja] = (2.0 * s3 - 3.0 * s2 + 1.0) * y0[2] + (s3 - 2.0 * s2 + s) * h * y0[3] +
-                    (-2.0 * s3 + 3.0 * s2) * y1[2] + (s3 - s2) * h * y1[3];
-        (*ja)++;
-    }
-}
-
 static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, Py_ssize_t n)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -504,27 +484,20 @@ static int model_init(Model *m, const double *pr, const double *ctl)
 }
 
 /*
- * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev
- *           [, angle_times, angle_out])
+ * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
  *   params: 13 floats, controls: 7 floats (h_max, h_min, h_stick, eta, second_order,
  *   h_bristle, torque_step; see fast.py), state: writable float64[5] (updated on success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
- *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7]; angle_times: float64[k]
- *   ascending within [segments[0].t0, segments[-1].t1], angle_out: writable float64[k] (the
- *   rotor angle there, interpolated inside steps: these times do not cut steps).
+ *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
  *          last_friction_torque).
  */
 static PyObject *integrate(PyObject *self, PyObject *args)
 {
-    PyObject *po, *co, *so, *sego, *sto, *outo, *ato = NULL, *aoo = NULL;
+    PyObject *po, *co, *so, *sego, *sto, *outo;
     double load, m_prev, h_prev;
-    if (!PyArg_ParseTuple(args, "OOOOOOddd|OO", &po, &co, &so, &sego, &sto, &outo, &load,
-                          &m_prev, &h_prev, &ato, &aoo)) {
-        return NULL;
-    }
-    if ((ato == NULL) != (aoo == NULL)) {
-        PyErr_SetString(PyExc_TypeError, "angle_times and angle_out go together");
+    if (!PyArg_ParseTuple(args, "OOOOOOddd", &po, &co, &so, &sego, &sto, &outo, &load, &m_prev,
+                          &h_prev)) {
         return NULL;
     }
     Py_buffer pb, cb, sb, gb, tb, ob;
@@ -561,31 +534,6 @@ static PyObject *integrate(PyObject *self, PyObject *args)
         PyBuffer_Release(&tb);
         return NULL;
     }
-    Py_buffer atb, aob;
-    Py_ssize_t na = 0;
-    const double *at = NULL;
-    double *aout = NULL;
-    if (ato != NULL) {
-        if (get_buf(ato, &atb, 0, "angle_times", -1) < 0) {
-            PyBuffer_Release(&sb);
-            PyBuffer_Release(&gb);
-            PyBuffer_Release(&tb);
-            PyBuffer_Release(&ob);
-            return NULL;
-        }
-        na = atb.len / 8;
-        if (get_buf(aoo, &aob, 1, "angle_out", na) < 0) {
-            PyBuffer_Release(&sb);
-            PyBuffer_Release(&gb);
-            PyBuffer_Release(&tb);
-            PyBuffer_Release(&ob);
-            PyBuffer_Release(&atb);
-            return NULL;
-        }
-        at = (const double *)atb.buf;
-        aout = (double *)aob.buf;
-    }
-    Py_ssize_t ja = 0;
     const double *seg = (const double *)gb.buf, *st = (const double *)tb.buf;
     double *out = (double *)ob.buf;
     double y[5];
@@ -620,8 +568,6 @@ static PyObject *integrate(PyObject *self, PyObject *args)
         double dv = dur > 0.0 ? (v1 - v0) / dur : 0.0;
         double t = t0;
         int ramp = dur > 0.0 && v1 != v0;
-        /* angle times at or before the segment's start (the run's first instant) */
-        record_angles(aout, at, na, &ja, t, y, t, y);
         while (t1 - t > 1e-15 * fabs(t1) && !err) {
             double vt = v0 + dv * (t - t0);
             double va = y[1] - y[3];
@@ -641,11 +587,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             }
             if (h < TINY_STEP) {
                 /* a sliver between two grid points: drift the angles, nothing else moves */
-                double y_before[5];
-                memcpy(y_before, y, sizeof(y_before));
                 y[0] += y[1] * h;
                 y[2] += y[3] * h;
-                record_angles(aout, at, na, &ja, t, y_before, tend, y);
                 t = tend;
                 record_samples(out, st, ns, &j, t, dur > 0.0 && t < t1 ? v0 + dv * (t - t0) : v1,
                                y, mf);
@@ -772,8 +715,6 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 mf_rate = rate;
             }
             h_last = h;
-            double y_before[5];
-            memcpy(y_before, y, sizeof(y_before));
             y[0] = o.thp;
             y[1] = o.wp;
             y[2] = o.ths;
@@ -831,23 +772,16 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
                 h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
             }
-            double t_before = t;
             t = hits_end ? tend : t + h;
-            record_angles(aout, at, na, &ja, t_before, y_before, t, y);
             record_samples(out, st, ns, &j, t, t >= t1 ? v1 : v0 + dv * (t - t0), y, mf);
         }
         /* samples on the segment end (a jump shows the voltage before it) */
         record_samples(out, st, ns, &j, t1, dur > 0.0 ? v1 : v0, y, mf);
-        record_angles(aout, at, na, &ja, t1, y, t1, y);
     }
     Py_END_ALLOW_THREADS
 
     PyBuffer_Release(&gb);
     PyBuffer_Release(&tb);
-    if (ato != NULL) {
-        PyBuffer_Release(&atb);
-        PyBuffer_Release(&aob);
-    }
     if (err) {
         PyBuffer_Release(&sb);
         PyBuffer_Release(&ob);
@@ -855,13 +789,12 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                         "fast integrator produced a non-finite state; state left unchanged");
         return NULL;
     }
-    if (j != ns || ja != na) {
+    if (j != ns) {
         PyBuffer_Release(&sb);
         PyBuffer_Release(&ob);
         PyErr_Format(PyExc_ValueError,
-                     "%s must be ascending and inside the segments' span (%zd of %zd recorded)",
-                     j != ns ? "sample_times" : "angle_times", j != ns ? j : ja,
-                     j != ns ? ns : na);
+                     "sample_times must be ascending and inside the segments' span "
+                     "(%zd of %zd recorded)", j, ns);
         return NULL;
     }
     memcpy(sb.buf, y, sizeof(y));

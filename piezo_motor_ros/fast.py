@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 from piezo_motor_ros import _stepper
-from piezo_motor_ros.integration import check_inputs, check_times, IntegrationResult
+from piezo_motor_ros.integration import check_inputs, IntegrationResult
 from piezo_motor_ros.params import ParameterError
 
 #: Largest step in slip or ringing [s]. A quarter of the stator's 16.9 µs period is the bound
@@ -221,8 +221,7 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
 def integrate(params, state, segments, sample_times, load_torque=0.0, *,
               max_step=DEFAULT_MAX_STEP, min_step=None,
               stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, second_order=True,
-              bristle_step=None, torque_step=DEFAULT_TORQUE_STEP, hint=None,
-              angle_times=None):
+              bristle_step=None, torque_step=DEFAULT_TORQUE_STEP, hint=None):
     """
     Integrate the motor over drive segments with the compiled fast scheme.
 
@@ -259,16 +258,11 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     hint : dict, optional
         ``stats`` of the previous batch of the same run; carries the friction torque and the
         step size across batch boundaries so that a run split into batches steps alike.
-    angle_times : array_like, optional
-        Non-decreasing times [s] within the segments' span at which only the rotor angle is
-        wanted (a vibrometer's fine grid). Unlike ``sample_times`` they do not cut the steps:
-        the angle comes from the cubic Hermite through the ends of the step holding the time.
 
     Returns
     -------
     IntegrationResult
-        Final state, samples (columns of :data:`integration.SAMPLE_COLUMNS`), ``angles`` at
-        ``angle_times`` (None without) and ``stats``
+        Final state, samples (columns of :data:`integration.SAMPLE_COLUMNS`) and ``stats``
         (``steps``, ``newton_iterations``, ``rejected_steps``, ``reversals``,
         ``stuck_ramp_time`` and ``ramp_time`` [s], ``friction_torque`` [N·m] and ``next_step``
         [s] at the end, ``wall_time`` [s], ``backend``).
@@ -283,16 +277,13 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     """
     state, segments, sample_times, load_torque = check_inputs(
         state, segments, sample_times, load_torque)
-    angle_at = None if angle_times is None else np.ascontiguousarray(
-        check_times(angle_times, segments, 'angle_times'))
     c = step_controls(params, max_step, min_step, stick_step, eta, bristle_step, torque_step)
     start = time.perf_counter()
     samples = np.empty((sample_times.size, 7), dtype=np.float64)
-    angles = None if angle_at is None else np.empty(angle_at.size, dtype=np.float64)
     y = state.copy()
     if segments.shape[0] == 0:
         return IntegrationResult(y, samples, {'backend': 'fast', 'steps': 0.0,
-                                              'wall_time': 0.0}, angles)
+                                              'wall_time': 0.0})
     # samples at the very start carry the initial state; the core records the rest
     n0 = int(np.searchsorted(sample_times, segments[0, 0], side='right'))
     if n0:
@@ -306,14 +297,13 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     controls = np.array([c['max_step'], c['min_step'], c['stick_step'], c['eta'],
                          1.0 if second_order else 0.0, c['bristle_step'], c['torque_step']],
                         dtype=np.float64)
-    extra = () if angle_at is None else (angle_at, angles)
     counters = _stepper.integrate(
         pack_params(params), controls, y, np.ascontiguousarray(segments).reshape(-1), rest,
-        out, load_torque, m_prev, h_prev, *extra)
+        out, load_torque, m_prev, h_prev)
     samples[n0:] = out
     names = ('steps', 'newton_iterations', 'rejected_steps', 'reversals', 'stuck_ramp_time',
              'ramp_time', 'friction_torque', 'next_step')
     stats = dict(zip(names, counters))
     stats['wall_time'] = time.perf_counter() - start
     stats['backend'] = 'fast'
-    return IntegrationResult(y, samples, stats, angles)
+    return IntegrationResult(y, samples, stats)

@@ -32,15 +32,12 @@ class IntegrationResult:
         rad, rad/s, rad, N·m). At a voltage jump the sample shows the voltage before it.
     stats : dict
         Backend counters (e.g. ``nfev``, ``steps``, ``wall_time`` [s], ``backend``).
-    angles : numpy.ndarray or None
-        Rotor angle [rad] at the ``angle_times`` of the call (fast backend), None without.
 
     """
 
     state: np.ndarray
     samples: np.ndarray
     stats: dict = dataclasses.field(default_factory=dict)
-    angles: np.ndarray = None
 
 
 def check_inputs(state, segments, sample_times, load_torque=0.0):
@@ -88,48 +85,19 @@ def check_inputs(state, segments, sample_times, load_torque=0.0):
         i = gaps[0]
         raise ValueError(f'segments are not contiguous: row {i} ends at {segments[i, 1]!r} '
                          f'but row {i + 1} starts at {segments[i + 1, 0]!r}')
-    sample_times = check_times(sample_times, segments)
+    sample_times = np.array(sample_times, dtype=np.float64).reshape(-1)
+    if sample_times.size:
+        if segments.shape[0] == 0:
+            raise ValueError('sample_times given but there are no segments')
+        if not np.all(np.isfinite(sample_times)):
+            raise ValueError('sample_times must be finite')
+        if np.any(np.diff(sample_times) < 0.0):
+            raise ValueError('sample_times must be non-decreasing')
+        t0, t1 = segments[0, 0], segments[-1, 1]
+        if sample_times[0] < t0 or sample_times[-1] > t1:
+            raise ValueError(f'sample_times must lie in [{t0!r}, {t1!r}] s, got '
+                             f'[{sample_times[0]!r}, {sample_times[-1]!r}]')
     load_torque = float(load_torque)
     if not math.isfinite(load_torque):
         raise ValueError(f'load_torque = {load_torque!r} N·m is not finite')
     return state, segments, sample_times, load_torque
-
-
-def check_times(times, segments, name='sample_times'):
-    """
-    Validate times at which an ``integrate`` call records something.
-
-    Parameters
-    ----------
-    times : array_like
-        Non-decreasing, finite times in [segments[0, 0], segments[-1, 1]] [s] (empty if
-        there are no segments).
-    segments : numpy.ndarray
-        The checked segments, shape (n, 4).
-    name : str
-        The argument's name, for the error.
-
-    Returns
-    -------
-    numpy.ndarray
-        The times as a 1-D float64 array.
-
-    Raises
-    ------
-    ValueError
-        Naming ``name``.
-
-    """
-    times = np.array(times, dtype=np.float64).reshape(-1)
-    if times.size:
-        if segments.shape[0] == 0:
-            raise ValueError(f'{name} given but there are no segments')
-        if not np.all(np.isfinite(times)):
-            raise ValueError(f'{name} must be finite')
-        if np.any(np.diff(times) < 0.0):
-            raise ValueError(f'{name} must be non-decreasing')
-        t0, t1 = segments[0, 0], segments[-1, 1]
-        if times[0] < t0 or times[-1] > t1:
-            raise ValueError(f'{name} must lie in [{t0!r}, {t1!r}] s, got '
-                             f'[{times[0]!r}, {times[-1]!r}]')
-    return times

@@ -56,8 +56,6 @@ class Trajectory:
         NaN when the backend does not count them).
     stats : dict
         Backend counters.
-    angle_rotor : numpy.ndarray or None
-        Rotor angle [rad] at the ``angle_times`` of :meth:`MotorModel.advance` (None without).
 
     """
 
@@ -74,7 +72,6 @@ class Trajectory:
     stuck_ramp_time: float
     ramp_time: float
     stats: dict
-    angle_rotor: np.ndarray = None
 
     @property
     def regime(self):
@@ -269,7 +266,7 @@ class MotorModel:
         self._hint = None
 
     # ---------------------------------------------------------------- stepping
-    def advance(self, t_end, sample_times=None, angle_times=None):
+    def advance(self, t_end, sample_times=None):
         """
         Advance the model to ``t_end`` and sample it.
 
@@ -279,11 +276,6 @@ class MotorModel:
             Simulated time to reach [s], >= :attr:`time`.
         sample_times : array_like, optional
             Non-decreasing sample times in [time, t_end] [s]; default: only ``t_end``.
-        angle_times : array_like, optional
-            Non-decreasing times in [time, t_end] [s] at which only the rotor angle is wanted
-            (:attr:`Trajectory.angle_rotor`). With the fast backend they do not cut its steps
-            (the angle is interpolated inside the step holding each time), so asking for many
-            costs little and leaves the integration as it is; the reference samples them.
 
         Returns
         -------
@@ -316,16 +308,13 @@ class MotorModel:
         times = np.array([t_end] if sample_times is None else sample_times, dtype=np.float64)
         if times.ndim != 1:
             raise ValueError(f'sample_times must be a 1-D array, got shape {times.shape}')
-        angle_at = None if angle_times is None else np.array(angle_times, dtype=np.float64)
-        if angle_at is not None and angle_at.ndim != 1:
-            raise ValueError(f'angle_times must be a 1-D array, got shape {angle_at.shape}')
         # the drive clock moves with the segments, and the drive can fail part-way through
         # the window: snapshot it first, so that any failure below leaves the whole model as
         # it was and the next advance starts from a consistent drive and physics
         drive_before = self._drive.snapshot()
         try:
             segments = self._drive.segments_until(t_end)
-            result, hint = self._integrate(segments, times, angle_at)
+            result, hint = self._integrate(segments, times)
             s = result.samples
             # the fast core refuses a non-finite step itself; the reference is checked here,
             # so that no backend hands out (or leaves) a non-finite state
@@ -343,41 +332,27 @@ class MotorModel:
         ramp = result.stats.get('ramp_time', math.nan)
         return Trajectory(times, s[:, COL_VOLTAGE], s[:, COL_THETA_P], s[:, COL_OMEGA_P],
                           s[:, COL_THETA_S], s[:, COL_OMEGA_S], s[:, COL_Z],
-                          s[:, COL_FRICTION], t_start, t_end, stuck, ramp, result.stats,
-                          result.angles)
+                          s[:, COL_FRICTION], t_start, t_end, stuck, ramp, result.stats)
 
-    def _integrate(self, segments, times, angle_at=None):
+    def _integrate(self, segments, times):
         """Integrate; return the result and the fast backend's next hint (kept on success)."""
         if segments.shape[0] == 0:
             # nothing to advance: every sample is the present instant. The backends check
             # sample times against their segments, so with none the check is made here
-            for name, at in (('sample_times', times), ('angle_times', angle_at)):
-                if at is not None and (not np.all(np.isfinite(at)) or np.any(at != self._time)):
-                    raise ValueError(f'{name} must all be the model time {self._time!r} s '
-                                     'in an advance of zero length')
+            if not np.all(np.isfinite(times)) or np.any(times != self._time):
+                raise ValueError(f'sample_times must all be the model time {self._time!r} s '
+                                 'in an advance of zero length')
             samples = np.empty((times.size, 7))
             samples[:, COL_VOLTAGE] = self._drive.voltage_at_clock
             samples[:, 1:6] = self._state
             samples[:, COL_FRICTION] = self._hint.get('friction_torque', 0.0) \
                 if self._hint else 0.0
-            angles = None if angle_at is None else np.full(angle_at.size, self._state[2])
             return IntegrationResult(self._state.copy(), samples,
-                                     {'stuck_ramp_time': 0.0, 'ramp_time': 0.0},
-                                     angles), self._hint
+                                     {'stuck_ramp_time': 0.0, 'ramp_time': 0.0}), self._hint
         if self._integrator == 'fast':
             result = fast.integrate(self._params, self._state, segments, times, self._load,
                                     max_step=self._max_step, torque_step=self._torque_step,
-                                    hint=self._hint, angle_times=angle_at)
+                                    hint=self._hint)
             return result, result.stats
-        if angle_at is None:
-            return reference.integrate(self._params, self._state, segments, times,
-                                       self._load), self._hint
-        # the reference has no interpolation of its own: it samples the angle times too
-        both = np.concatenate((times, angle_at))
-        order = np.argsort(both, kind='stable')
-        result = reference.integrate(self._params, self._state, segments, both[order],
-                                     self._load)
-        merged = np.empty_like(result.samples)
-        merged[order] = result.samples
-        return IntegrationResult(result.state, merged[:times.size], result.stats,
-                                 merged[times.size:, COL_THETA_S].copy()), self._hint
+        return reference.integrate(self._params, self._state, segments, times,
+                                   self._load), self._hint

@@ -689,28 +689,30 @@ class SimNode(Node):
         vib_t = self._vib.sample_times(t_end)
         js_t, js_next = _grid_until(self._js_t0, self._cfg['publish_rate'], self._js_next,
                                     t_end)
+        times = np.concatenate((vib_t, js_t))
+        order = np.argsort(times, kind='stable')
         try:
             # MotorModel.advance leaves the model (drive included) as it was on any error, and
-            # raises rather than return a non-finite sample: nothing non-finite is published.
-            # The vibrometer's fine grid only needs the rotor angle: as angle times it does not
-            # cut the integrator's steps (which it would, ~8e5 times a second)
-            traj = model.advance(t_end, js_t, angle_times=vib_t)
+            # raises rather than return a non-finite sample: nothing non-finite is published
+            traj = model.advance(t_end, times[order])
         except Exception as error:  # noqa: B902 -- any integrator failure leaves the model as is
             self._integrator_failed(error)
             return False
-        columns = np.array((traj.theta_rotor, traj.omega_rotor, traj.friction_torque,
-                            traj.theta_stator, traj.omega_stator, traj.voltage))
+        columns = np.empty((6, times.size))
+        columns[:, order] = (traj.theta_rotor, traj.omega_rotor, traj.friction_torque,
+                             traj.theta_stator, traj.omega_stator, traj.voltage)
         self._failures_in_row = 0
         self._counts['batches'] += 1
         if math.isfinite(traj.ramp_time):
             self._stuck += traj.stuck_ramp_time
             self._ramp += traj.ramp_time
-        if vib_t.size:
-            chunk = self._vib.process(traj.angle_rotor)
+        n_vib = vib_t.size
+        if n_vib:
+            chunk = self._vib.process(columns[0, :n_vib])
             # a batch shorter than a sample interval completes no sample: nothing to send
             if len(chunk):
                 self._vib_pub.publish(encode_chunk(chunk))
-        self._publish_joint_states(js_t, columns)
+        self._publish_joint_states(js_t, columns[:, n_vib:])
         self._js_next = js_next
         return True
 

@@ -22,11 +22,7 @@ fs the sample rate). The instrument is modelled as:
    signal at 100 kHz was aliasing. On the fine grid the Butterworth cuts that content before
    the output grid takes it ((bw / (fs - bw))^4, 0.4 % at 80 kHz), and what lies near
    multiples of M fs folds with at most ``bw / (M fs)``. Delay: 1/(2 fs) of the boxcar plus the
-   filter's; stamps are the sample times t_k. sim_node asks the fast integrator for the fine
-   angles as ``angle_times`` (interpolated inside its steps, which they do not cut): at 1 kHz
-   the velocity is then within 1.75 % rms of the same vibrometer fed with the reference
-   integrator's angles (0.62 % with the steps cut at every fine time, at 1.6 times the node's
-   CPU; test_fast.py).
+   filter's; stamps are the sample times t_k.
 2. **Noise.** White velocity noise of one-sided density ``noise_density`` [(m/s)/sqrt(Hz)],
    i.e. a standard deviation ``noise_density * sqrt(M fs / 2)`` per fine sample, from a seeded
    ``numpy.random.Generator`` (reproducible); the filter and the boxcar pass it at that density

@@ -16,7 +16,6 @@ from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import COL_THETA_S
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.params import MotorParams, ParameterError
-from piezo_motor_ros.vibrometer import Vibrometer
 import pytest
 
 #: The issue's accuracy requirement on the final rotor angle.
@@ -325,53 +324,3 @@ def test_a_hint_shorter_than_the_smallest_step_still_integrates():
                             hint={'next_step': 1e-13, 'friction_torque': 0.0})
     assert hinted.stats['steps'] > 100
     assert_allclose(hinted.samples[0, COL_THETA_S], plain.samples[0, COL_THETA_S], rtol=1e-3)
-
-
-# ------------------------------------------------------------------ angle times
-def test_angle_times_leave_the_integration_alone_and_meet_its_accuracy():
-    # a vibrometer's fine grid (800 kHz): interpolated inside the steps, not cutting them
-    params = MotorParams()
-    segments = sawtooth(480.0, 1000.0, 4)
-    t_end = segments[-1, 1]
-    fine = np.arange(int(round(t_end * 8e5)) + 1) / 8e5
-    joint = np.linspace(0.0, t_end, 9)
-    plain = fast.integrate(params, np.zeros(5), segments, joint)
-    dense = fast.integrate(params, np.zeros(5), segments, joint, angle_times=fine)
-    np.testing.assert_array_equal(dense.state, plain.state)
-    np.testing.assert_array_equal(dense.samples, plain.samples)
-    assert dense.stats['steps'] == plain.stats['steps'] and plain.angles is None
-    # every interpolated angle is as close to the reference as the issue asks of the final
-    # angle: 0.5 % of the travel
-    ref = reference.integrate(params, np.zeros(5), segments, fine, exact_samples=False)
-    travel = ref.samples[-1, COL_THETA_S] - ref.samples[0, COL_THETA_S]
-    assert travel > 1e-3
-    assert_allclose(dense.angles, ref.samples[:, COL_THETA_S], rtol=0, atol=RTOL * travel)
-    # and the velocity a 100 kHz vibrometer makes of them is the reference's to 3 % rms
-    # (measured 1.75 %; cutting the steps at every angle time instead: 0.62 % at 1.6x the
-    # node's CPU; holding each step's end angle: 15 %)
-    speeds = [Vibrometer(1e5).process(theta).velocity[100:]
-              for theta in (dense.angles, ref.samples[:, COL_THETA_S])]
-    error = np.sqrt(np.mean((speeds[0] - speeds[1]) ** 2))
-    assert error < 0.03 * np.std(speeds[1])
-    # on the step grid itself they are the samples, bit for bit
-    both = fast.integrate(params, np.zeros(5), segments, joint, angle_times=joint)
-    np.testing.assert_array_equal(both.angles, both.samples[:, COL_THETA_S])
-
-
-def test_model_angle_times_with_both_backends_and_bad_ones_named():
-    for integrator in ('fast', 'reference'):
-        model = MotorModel(integrator=integrator)
-        model.command(DriveCommand(480.0, 1000.0))
-        times = np.array([0.0, 2e-4, 5e-4, 1e-3])
-        traj = model.advance(1e-3, times, angle_times=times)
-        np.testing.assert_array_equal(traj.angle_rotor, traj.theta_rotor)
-        assert model.advance(1e-3, [1e-3], angle_times=[1e-3]).angle_rotor.tolist() \
-            == [model.state[2]]
-    model = MotorModel()
-    model.command(DriveCommand(480.0, 1000.0))
-    for bad in ([2e-3], [math.nan], [5e-4, 4e-4]):
-        with pytest.raises(ValueError, match='angle_times'):
-            model.advance(1e-3, angle_times=bad)
-    assert model.time == 0.0
-    with pytest.raises(ValueError, match='angle_times'):
-        model.advance(0.0, angle_times=[1e-9])
