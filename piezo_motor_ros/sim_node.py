@@ -698,21 +698,26 @@ class SimNode(Node):
         except Exception as error:  # noqa: B902 -- any integrator failure leaves the model as is
             self._integrator_failed(error)
             return False
-        columns = np.empty((6, times.size))
-        columns[:, order] = (traj.theta_rotor, traj.omega_rotor, traj.friction_torque,
-                             traj.theta_stator, traj.omega_stator, traj.voltage)
+        # where each requested time sits in the sorted samples: the vibrometer's (8 per
+        # output sample) need only the rotor angle, the few joint states every column
+        where = np.empty_like(order)
+        where[order] = np.arange(order.size)
+        n_vib = vib_t.size
+        js_at = where[n_vib:]
+        columns = np.array((traj.theta_rotor[js_at], traj.omega_rotor[js_at],
+                            traj.friction_torque[js_at], traj.theta_stator[js_at],
+                            traj.omega_stator[js_at], traj.voltage[js_at]))
         self._failures_in_row = 0
         self._counts['batches'] += 1
         if math.isfinite(traj.ramp_time):
             self._stuck += traj.stuck_ramp_time
             self._ramp += traj.ramp_time
-        n_vib = vib_t.size
         if n_vib:
-            chunk = self._vib.process(columns[0, :n_vib])
+            chunk = self._vib.process(traj.theta_rotor[where[:n_vib]])
             # a batch shorter than a sample interval completes no sample: nothing to send
             if len(chunk):
                 self._vib_pub.publish(encode_chunk(chunk))
-        self._publish_joint_states(js_t, columns[:, n_vib:])
+        self._publish_joint_states(js_t, columns)
         self._js_next = js_next
         return True
 
