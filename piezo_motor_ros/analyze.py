@@ -1115,15 +1115,27 @@ def main(argv=None):
                         'FREQUENCY DUTY DIRECTION [CYCLES] (when the bag does not record it)')
     parser.add_argument('--no-plots', action='store_true', help='write only the summary')
     args = parser.parse_args(argv)
+    # the arguments before the bag: reading a long one takes minutes
+    given = None
+    if args.params_file:
+        try:
+            given, _ = model_params_of(None, args.params_file)
+        except ParameterError as exc:
+            parser.exit(2, f'analyze: error: --params-file {args.params_file}: {exc}\n')
     override = None
     if args.drive is not None:
-        params = default_params()
-        override = _to_command(args.drive, params, 20000.0)
-        if override is None:
-            parser.error(f'--drive {args.drive}: must be AMPLITUDE [0, {params.max_voltage:g}] '
-                         'V, FREQUENCY [0, 20000] Hz, DUTY [0, 1], DIRECTION +1/-1 [, CYCLES '
-                         'integer >= 0]')
-    # the arguments before the bag: reading a long one takes minutes
+        params = given or default_params()
+        shape = (f'AMPLITUDE [0, {params.max_voltage:g}] V, FREQUENCY [0, 20000] Hz, DUTY '
+                 '[0, 1], DIRECTION +1/-1 [, CYCLES integer >= 0]')
+        if len(args.drive) not in (4, 5):
+            parser.error(f'--drive {args.drive}: {len(args.drive)} numbers, must be {shape}')
+        cycles = args.drive[4] if len(args.drive) == 5 else 0
+        try:
+            command = DriveCommand(*args.drive[:4], cycles)
+            override = command.validate(params.max_voltage, 20000.0)
+        except DriveError as err:
+            # the field, its value and its range, as the drive topic's rejection says them
+            parser.error(f'--drive {args.drive}: {err} (--drive is {shape})')
     try:
         os.makedirs(args.output, exist_ok=True)
         if not os.access(args.output, os.W_OK | os.X_OK):
@@ -1131,11 +1143,6 @@ def main(argv=None):
     except OSError as exc:
         parser.exit(2, f'analyze: error: --output {args.output}: {exc} (must be a writable '
                     'folder, created if missing)\n')
-    if args.params_file:
-        try:
-            model_params_of(None, args.params_file)
-        except ParameterError as exc:
-            parser.exit(2, f'analyze: error: --params-file {args.params_file}: {exc}\n')
     try:
         summary = analyze_bag(args.bag, args.output, args.namespace, args.joint,
                               args.params_file, override, not args.no_plots,

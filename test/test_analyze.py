@@ -231,12 +231,20 @@ def test_a_bag_with_two_runs_of_the_vibrometer_exits_2_naming_it(tmp_path, capsy
     assert 'more than one run' in capsys.readouterr().err
 
 
-def test_drive_override_is_validated(tmp_path, capsys):
+@pytest.mark.parametrize('drive, words', [
+    (['480', '100', '0', '3'], ['--drive', "'direction' = 3.0", '+1']),
+    (['480', '100', '1.5', '1'], ["'duty' = 1.5", '[0, 1]']),
+    (['700', '100', '0', '1'], ["'amplitude' = 700.0", '640']),
+    (['480', '100', '0', '1', '2.5'], ["'cycles' = 2.5"]),
+    (['480', '100', '0'], ['3 numbers', 'AMPLITUDE']),
+])
+def test_drive_override_is_validated_naming_the_field(tmp_path, capsys, drive, words):
     with pytest.raises(SystemExit) as info:
-        analyze.main([str(tmp_path), '--output', str(tmp_path / 'o'), '--drive', '480', '100',
-                      '0', '3'])
+        analyze.main([str(tmp_path), '--output', str(tmp_path / 'o'), '--drive', *drive])
     assert info.value.code == 2
-    assert '--drive' in capsys.readouterr().err
+    err = capsys.readouterr().err
+    for word in words:
+        assert word in err, err
 
 
 def test_a_report_votes_only_for_a_segment_that_holds_its_window():
