@@ -1027,6 +1027,13 @@ def _clean(value):
     return value
 
 
+def _prepare_output(output):
+    """Create the output folder if missing; OSError if it is not a writable folder."""
+    os.makedirs(output, exist_ok=True)
+    if not os.access(output, os.W_OK | os.X_OK):
+        raise PermissionError(f'output folder {output!r} is not writable')
+
+
 def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, override=None,
                 plots=True, progress=None):
     """
@@ -1057,9 +1064,7 @@ def analyze_bag(bag, output, namespace=None, joint=None, params_file=None, overr
 
     """
     # the arguments first: a long bag takes minutes to read
-    os.makedirs(output, exist_ok=True)
-    if not os.access(output, os.W_OK | os.X_OK):
-        raise PermissionError(f'output folder {output!r} is not writable')
+    _prepare_output(output)
     given = model_params_of(None, params_file) if params_file else None
     data = read_bag(bag, namespace, joint, progress)
     params, source = given or model_params_of(data)
@@ -1137,9 +1142,7 @@ def main(argv=None):
             # the field, its value and its range, as the drive topic's rejection says them
             parser.error(f'--drive {args.drive}: {err} (--drive is {shape})')
     try:
-        os.makedirs(args.output, exist_ok=True)
-        if not os.access(args.output, os.W_OK | os.X_OK):
-            raise PermissionError('not a writable folder')
+        _prepare_output(args.output)
     except OSError as exc:
         parser.exit(2, f'analyze: error: --output {args.output}: {exc} (must be a writable '
                     'folder, created if missing)\n')
