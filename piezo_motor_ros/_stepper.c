@@ -14,8 +14,9 @@
  *     x depends affinely on M, so one monotone scalar equation (Newton inside a bisection bracket,
  *     started from the torque extrapolated from the last three steps);
  *   - step sizes adapt: fine steps where the bristle moves (velocity reversals) or the friction
- *     torque changes fast (torque_step), coarse steps in deep slip, long steps while stuck and
- *     the stator is quiet;
+ *     torque changes fast (torque_step), steps of at most h_ring while stator and rotor ring
+ *     (stuck or in partial slip), coarse steps (h_max) in deep slip, long steps while stuck
+ *     and the stator is quiet;
  *   - a step across which the relative velocity reverses is shortened to end near the reversal;
  *   - the step grid hits every segment boundary and every sample time exactly.
  */
@@ -35,7 +36,7 @@
  * step).
  */
 #define NEWTON_ACCEPT 1e5
-#define NCONTROL 7
+#define NCONTROL 8
 
 typedef struct {
     double h, e11, e12, e21, e22;
@@ -49,10 +50,10 @@ typedef struct {
     double zw, wd, w0sq, gmax, gmin, gc, inv_gc, gdelta, inv_k, inv_ip, inv_is, inv_mu, inv_vs,
         inv_gmin;
     /* stepping controls */
-    double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu;
+    double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu, h_ring;
     int order2;
-    /* propagators of the step lengths that recur: h_max, h_stick and the bristle floor */
-    Prop pmax, stick, floor;
+    /* propagators of the step lengths that recur: h_max, h_stick, h_ring, the bristle floor */
+    Prop pmax, stick, ring, floor;
 } Model;
 
 typedef struct {
@@ -475,18 +476,24 @@ static int model_init(Model *m, const double *pr, const double *ctl)
                         "step controls must satisfy h_min <= h_bristle <= h_max");
         return -1;
     }
+    m->h_ring = ctl[7];
+    if (!(m->h_ring >= h_min && m->h_ring <= h_max)) {
+        PyErr_SetString(PyExc_ValueError, "step controls must satisfy h_min <= h_ring <= h_max");
+        return -1;
+    }
     m->mu = m->ip * m->is / (m->ip + m->is);
     m->inv_mu = 1.0 / m->mu;
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
+    prop_make(&m->ring, m->h_ring, m);
     prop_make(&m->floor, m->h_bristle, m);
     return 0;
 }
 
 /*
  * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
- *   params: 13 floats, controls: 7 floats (h_max, h_min, h_stick, eta, second_order,
- *   h_bristle, torque_step; see fast.py), state: writable float64[5] (updated on success),
+ *   params: 13 floats, controls: 8 floats (h_max, h_min, h_stick, eta, second_order,
+ *   h_bristle, torque_step, h_ring; see fast.py), state: writable float64[5] (updated on success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
  *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
@@ -603,6 +610,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                     pp = &m.pmax;
                 } else if (h == m.stick.h) {
                     pp = &m.stick;
+                } else if (h == m.ring.h) {
+                    pp = &m.ring;
                 } else if (h == m.floor.h) {
                     pp = &m.floor;
                 } else {
@@ -752,12 +761,22 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                  * (B = 0) and the step exact at any length, so go straight to h_max; the
                  * reversal landing below still ends the step before the next reversal.
                  */
-                if (m.b == 0.0 && fabs(vb) > DEEP_SLIP * m.vs && o.z * vb > 0.0 &&
-                    fabs(o.z) >= (1.0 - SATURATED) * g_of(&m, vb)) {
+                int deep = m.b == 0.0 && fabs(vb) > DEEP_SLIP * m.vs && o.z * vb > 0.0 &&
+                           fabs(o.z) >= (1.0 - SATURATED) * g_of(&m, vb);
+                if (deep) {
                     f = m.h_max / h;
                 }
                 double base = hits_end && h < h_next ? h_next : h;
                 double hn = base * f;
+                if (!deep && hn > m.h_ring) {
+                    /*
+                     * Anywhere else stator and rotor ring (stuck together on k_theta, or in
+                     * partial slip) with a friction torque that swings within the step; held
+                     * constant over h_max it misplaces the micro-slips that decide the tiny
+                     * net step of a near-symmetric drive (Fig. 10's duty 2 %: the wrong sign).
+                     */
+                    hn = m.h_ring;
+                }
                 if (fabs(o.z) > 0.5 * m.gmin && vb * ab < 0.0) {
                     /*
                      * land on a coming reversal; one closer than h_bristle is stepped over

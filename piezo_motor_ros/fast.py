@@ -23,8 +23,9 @@ of drive segments (thousands of steps), never once per step. The scheme:
   these bounds never cut a step below ``bristle_step``), a step over which the relative
   velocity reverses (tested on a cubic Hermite interpolant of it) is shortened to land on the
   reversal (unless it starts within a sliver of the reversal, which it then steps over), deep
-  slip with a saturated bristle runs at ``max_step`` and a stuck rotor under a
-  quiet stator at ``stick_step``;
+  slip with a saturated bristle runs at ``max_step``, a stuck rotor under a quiet stator at
+  ``stick_step``, and everything else (stator and rotor ringing, stuck or in partial slip) at
+  most at ``ring_step``;
 * the step grid hits every drive breakpoint and every sample time exactly.
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
@@ -48,6 +49,15 @@ from piezo_motor_ros.params import ParameterError
 #: at 10 kHz with errors as small, while 4e-6 s, 5 % fewer again, makes Fig. 10's duty-2 %
 #: step 7x as wrong (0.68 % of the duty-0 step instead of 0.09-0.10 %).
 DEFAULT_MAX_STEP = 3e-6
+#: Largest step outside deep slip [s]: while stator and rotor ring stuck together (or in partial
+#: slip) the friction torque swings within a step, and the micro-slips there decide the net
+#: step of a near-symmetric drive. Measured on Fig. 10's 12-cycle runs at 100 Hz, 480 V (final
+#: rotor angle against the reference; README "Fast integrator"): with 3 µs (max_step) there, duty
+#: 2 % is +8.9 % off and its step per cycle has the wrong sign, duty 98 % -99 %; 2 µs is as bad,
+#: 1 µs gives +0.26 % and -3.5 % (the right step), 0.5 µs +0.14 % and -1.3 %, 0.25 µs -0.05 %
+#: and -0.002 %. 1 µs costs 23 % more steps at 1 kHz and 16 % at 100 Hz; each halving about as
+#: much again.
+DEFAULT_RING_STEP = 1e-6
 #: Smallest step [s], reached only inside velocity reversals.
 DEFAULT_MIN_STEP = 1e-9
 #: Step while stuck with a quiet stator [s].
@@ -168,7 +178,7 @@ def _positive(name, value, unit):
 
 def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
                   stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, bristle_step=None,
-                  torque_step=DEFAULT_TORQUE_STEP):
+                  torque_step=DEFAULT_TORQUE_STEP, ring_step=None):
     """
     Validate the step controls of :func:`integrate` and fill in the defaults that depend on them.
 
@@ -177,13 +187,13 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
     params : MotorParams
         Model parameters (the defaults of ``bristle_step`` and ``min_step`` scale with
         :func:`damper_time`).
-    max_step, min_step, stick_step, eta, bristle_step, torque_step
+    max_step, min_step, stick_step, eta, bristle_step, torque_step, ring_step
         As in :func:`integrate`; None takes the default.
 
     Returns
     -------
     dict
-        The six controls, validated.
+        The seven controls, validated.
 
     Raises
     ------
@@ -214,14 +224,20 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
     if not min_step <= bristle_step <= max_step:
         raise ValueError(f'step control bristle_step = {bristle_step!r} s is invalid: must be '
                          f'>= min_step = {min_step!r} s and <= max_step = {max_step!r} s')
+    if ring_step is None:
+        ring_step = min(max(DEFAULT_RING_STEP, min_step), max_step)
+    ring_step = _positive('ring_step', ring_step, ' s')
+    if not min_step <= ring_step <= max_step:
+        raise ValueError(f'step control ring_step = {ring_step!r} s is invalid: must be '
+                         f'>= min_step = {min_step!r} s and <= max_step = {max_step!r} s')
     return {'max_step': max_step, 'min_step': min_step, 'stick_step': stick_step, 'eta': eta,
-            'bristle_step': bristle_step, 'torque_step': torque_step}
+            'bristle_step': bristle_step, 'torque_step': torque_step, 'ring_step': ring_step}
 
 
 def integrate(params, state, segments, sample_times, load_torque=0.0, *,
               max_step=DEFAULT_MAX_STEP, min_step=None,
               stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, second_order=True,
-              bristle_step=None, torque_step=DEFAULT_TORQUE_STEP, hint=None):
+              bristle_step=None, torque_step=DEFAULT_TORQUE_STEP, ring_step=None, hint=None):
     """
     Integrate the motor over drive segments with the compiled fast scheme.
 
@@ -255,6 +271,9 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     torque_step : float
         Largest change of the step-mean friction torque from one step to the next [N·m]
         (> 0).
+    ring_step : float, optional
+        Largest step outside deep slip [s], in [min_step, max_step]. Default:
+        :data:`DEFAULT_RING_STEP`, limited to [min_step, max_step].
     hint : dict, optional
         ``stats`` of the previous batch of the same run; carries the friction torque and the
         step size across batch boundaries so that a run split into batches steps alike.
@@ -277,7 +296,8 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     """
     state, segments, sample_times, load_torque = check_inputs(
         state, segments, sample_times, load_torque)
-    c = step_controls(params, max_step, min_step, stick_step, eta, bristle_step, torque_step)
+    c = step_controls(params, max_step, min_step, stick_step, eta, bristle_step, torque_step,
+                      ring_step)
     start = time.perf_counter()
     samples = np.empty((sample_times.size, 7), dtype=np.float64)
     y = state.copy()
@@ -295,7 +315,8 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
     m_prev = float(hint.get('friction_torque', 0.0)) if hint else 0.0
     h_prev = float(hint.get('next_step', 0.0)) if hint else 0.0
     controls = np.array([c['max_step'], c['min_step'], c['stick_step'], c['eta'],
-                         1.0 if second_order else 0.0, c['bristle_step'], c['torque_step']],
+                         1.0 if second_order else 0.0, c['bristle_step'], c['torque_step'],
+                         c['ring_step']],
                         dtype=np.float64)
     counters = _stepper.integrate(
         pack_params(params), controls, y, np.ascontiguousarray(segments).reshape(-1), rest,
