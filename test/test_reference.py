@@ -208,11 +208,16 @@ def test_bad_state_method_and_load():
 
 @pytest.mark.filterwarnings('error')
 def test_lsoda_giving_up_falls_back_to_radau_without_a_stray_warning():
-    # the second 10 ms rise at 100 Hz is a long stuck phase where LSODA gives up; the
-    # fallback handles it, so its "perhaps bad Jacobian" warning must not reach the user
-    run = reference.integrate(P, np.zeros(5), sawtooth(480.0, 100.0, 0.0, 2), [0.02])
-    assert run.stats['fallbacks'] == 1
-    (t_a, t_b, said), = run.stats['fallback_spans']
-    assert (t_a, t_b) == (0.01, 0.02)
-    assert 'convergence failures' in said
+    # The 10 ms rises at 100 Hz are long stuck phases where LSODA gives up on some of them;
+    # the fallback handles them, so its "perhaps bad Jacobian" warning must not reach the
+    # user. Which rises fail depends on rounding, so on the machine: measured, the second
+    # to tenth of ten on one machine (a Xeon), the fifth to tenth on another (an EPYC).
+    run = reference.integrate(P, np.zeros(5), sawtooth(480.0, 100.0, 0.0, 5), [0.05])
+    spans = run.stats.get('fallback_spans', [])
+    assert spans, 'LSODA gave up on no rise: the fallback was not exercised'
+    assert run.stats['fallbacks'] == len(spans)
+    for t_a, t_b, said in spans:
+        # whole rises of the sawtooth (its segments), each said why
+        assert t_b - t_a == pytest.approx(0.01) and round(t_a * 100) == pytest.approx(t_a * 100)
+        assert 'convergence failures' in said
     assert np.all(np.isfinite(run.state))
