@@ -28,7 +28,7 @@ publishers alike, per REP 2003 for sensor-style inputs):
   amplitude 0 stops (0 V), frequency 0 holds a DC level, else it is >= 1e-3 Hz
   (:data:`~piezo_motor_ros.drive.MIN_FREQUENCY`) and <= ``max_frequency``; direction +1 or -1;
   cycles 0 runs continuously, at most 2147483647 (the range of ``drive.cycles``). A new command
-  takes effect at the end of the running sawtooth period.
+  takes effect at the end of the sawtooth period running when it arrives.
 * ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion; in
   [-1, 1] N·m, the range of the ``load_torque`` parameter.
 
@@ -88,7 +88,10 @@ most five batch periods per callback, so the node stays responsive). Each sample
 with its own simulated time; when the model cannot keep up, simulated time falls behind wall
 time and the stamps say so (never a stamp for a time that was not simulated): diagnostics show
 the lag and the overruns (callbacks that took longer than their period), and a throttled
-warning is logged. ``real_time_factor`` is ignored in wall mode.
+warning is logged. ``real_time_factor`` is ignored in wall mode. An input (drive, load torque,
+``~/reset``, ``~/enable``) first brings the simulation up to its arrival time, so it takes effect
+then and never in a batch that ended before it arrived (when the node lags, that catch-up takes
+as long as simulating the lag).
 
 ``time_mode: sim``: simulated time starts at 0 and advances in fixed batches of
 1 / ``integrator.batch_rate``, paced at ``real_time_factor`` (0 = as fast as possible);
@@ -767,12 +770,29 @@ class SimNode(Node):
         self.get_logger().warn(f'rejected {what}: {field} = {value!r}, allowed: {allowed}; '
                                f'{keeping}')
 
+    def _catch_up(self):
+        """
+        In wall mode, simulate up to the present before an input is applied.
+
+        The model runs up to one batch (more when it lags) behind wall time, and an input
+        applied at the model's time would take effect in a period that ended before the input
+        arrived: recorded data would show the motion before its cause. Catching up first makes
+        it take effect at its arrival (a drive change at the end of the period running then).
+        """
+        if self._sim_mode or self._mono0 is None:
+            return
+        now = time.monotonic() - self._mono0
+        if now > self._model.time:
+            self._advance(now)
+
     def _on_drive(self, msg):
         data = list(msg.data)
         if len(data) not in (4, 5):
-            self._reject('drive_rejected', 'data', data,
+            shown = data if len(data) <= 8 else f'{len(data)} values {data[:5]}...'
+            self._reject('drive_rejected', 'data', shown,
                          '4 or 5 values [amplitude_V, frequency_Hz, duty, direction(, cycles)]')
             return
+        self._catch_up()
         try:
             cmd = self._model.command(DriveCommand(*data))
         except DriveError as error:
@@ -786,6 +806,7 @@ class SimNode(Node):
         self._last_command = cmd
 
     def _on_load_torque(self, msg):
+        self._catch_up()
         try:
             # the model holds the load to the start-up parameter's range (MAX_LOAD_TORQUE):
             # outside it the rotor runs away, and near the float limit every batch fails
@@ -796,6 +817,7 @@ class SimNode(Node):
         self._counts['load_torque_accepted'] += 1
 
     def _on_reset(self, request, response):
+        self._catch_up()
         self._reset_motor()
         # a fresh start: the next failure is the first of a new series
         self._failures_in_row = 0
@@ -806,6 +828,7 @@ class SimNode(Node):
         return response
 
     def _on_enable(self, request, response):
+        self._catch_up()
         self._model.enabled = request.data
         response.success = True
         response.message = ('output enabled' if request.data

@@ -153,6 +153,39 @@ def test_drive_and_load_topics_move_reverse_and_slow_the_joint(graph):
     assert reverse < -0.5 * forward
 
 
+def test_in_wall_mode_a_drive_takes_effect_only_after_it_was_sent(graph):
+    # The model runs up to a batch (10 ms) behind wall time; a command applied at the model's
+    # time started its sawtooth in a period that ended before the command was published
+    # (measured before the fix: the first sample with voltage stamped 2-8 ms before it).
+    probe = _probe(graph)
+    states = Recorder(probe, JointState, '/joint_states')
+    drive = probe.create_publisher(Float64MultiArray, '/drive', reliable_qos(10))
+    # 2 kHz: a Python subscriber keeps up with it (not always with 10 kHz)
+    node = _sim_node(graph, publish_rate=2000.0, **LIGHT_VIB)
+    assert graph.wait_for_subscribers(drive)
+    leads = []
+    for trial in range(6):
+        # different phases of the publish time inside the node's 10 ms batches
+        graph.spin_for(0.1 + 0.0037 * trial)
+        # the probe has taken the samples up to now (the last burst's included)
+        now = time.time_ns()
+        assert graph.spin_until(lambda: _latest_ns(states) >= now, 10.0)
+        n0 = len(states.msgs)
+        accepted = node.counts['drive_accepted']
+        sent = time.time_ns()
+        # one 10 ms period: the voltage rises from the period's start
+        drive.publish(Float64MultiArray(data=[480.0, 100.0, 0.0, 1.0, 1.0]))
+        assert graph.spin_until(lambda: node.counts['drive_accepted'] > accepted, 10.0)
+        assert graph.spin_until(
+            lambda: any(m.effort[1] > 0.0 for m in states.msgs[n0:]), 10.0)
+        first = next(_ns(m) for m in states.msgs[n0:] if m.effort[1] > 0.0)
+        leads.append((first - sent) * 1e-6)
+        graph.spin_for(0.02)  # the burst ends, back at 0 V
+    # 0.1 ms of slack for the two clocks behind the stamps (system time at start-up plus
+    # the steady clock since) and the system time read here
+    assert min(leads) > -0.1, f'effect before the command [ms after sending]: {leads}'
+
+
 def test_enable_and_reset_services(graph):
     probe = _probe(graph)
     enable = probe.create_client(SetBool, '/sim_node/enable')
