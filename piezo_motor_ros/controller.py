@@ -107,6 +107,9 @@ _REST_TIMEOUT = 0.1
 _MIN_ADVANCE = 1e-9
 # A DC move counts as visible (timed from its first motion) above this many rest bands.
 _VISIBLE = 4.0
+# A DC move of more than this many rest bands that shows no motion at all was not applied
+# (small ones are left to move_timeout: a DC gain learned too high could hide them).
+_DC_UNSEEN = 20.0
 # A sample stamped earlier than the previous one by at most this much [s] is a late or repeated
 # sample and is ignored; one stamped earlier by more means the feedback source started a new
 # time base (a simulator restarted in sim time, /clock reset), and the controller re-bases.
@@ -232,8 +235,10 @@ class ControllerConfig:
                                      f'controller setting {name!r} = {value!r} has the wrong '
                                      f'type {type(value).__name__}: must be {spec.allowed()}')
             if spec.type is int:
-                if float(value) != int(value):
-                    raise ParameterError(name, value, spec.allowed())
+                if not math.isfinite(value) or float(value) != int(value):
+                    raise ParameterError(name, value, spec.allowed(),
+                                         f'controller setting {name!r} = {value!r} is not a '
+                                         f'whole number: must be {spec.allowed()}')
                 value = int(value)
             else:
                 value = float(value)
@@ -286,6 +291,16 @@ class TargetError(ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(message)
+
+
+class StallLatchedError(TargetError):
+    """
+    The target of a stalled move, sent again: refused until a stop or another target.
+
+    A stall is latched like a driver fault: a streamed, unchanged goal must not re-arm the
+    move, because each new attempt drives against the load again (and an overload drags the
+    rotor back a little each time).
+    """
 
 
 # ------------------------------------------------------------------------------ step table
@@ -732,6 +747,16 @@ class StepController:
                                else ('soft_limit_lower', lower))
                 return self.fault(f'move to {self._target:.9g} rad stopped: the target is '
                                   f'outside the new soft limit {name} = {limit:g} rad')
+            if self._v_hold > config.max_amplitude:
+                # the hold must come down to the new limit: plan again (at once, or after the
+                # running command), which finishes inside the new, narrower DC window
+                if self._state == SETTLED:
+                    self._t_clock = self._t
+                self._state = SETTLING if self._state == SETTLED else self._state
+                if self._pending is None:
+                    self._phase = 'plan'
+                self._message = (f'max_amplitude lowered to {config.max_amplitude:g} V, below '
+                                 f'the DC hold at {self._v_hold:.4g} V: re-planning')
         return None
 
     @property
@@ -831,8 +856,10 @@ class StepController:
         Start a move to ``target``, or retarget the running one at once.
 
         A target within ``tolerance / 2`` of the present one during a move is ignored (a
-        streamed ``joint_command`` must not restart the move); after a stall, an error or a
-        stop the same target starts a new attempt.
+        streamed ``joint_command`` must not restart the move); after an error or a stop the
+        same target starts a new attempt. After a stall the same target is refused
+        (:class:`StallLatchedError`) until :meth:`stop` or a different target: the stall is
+        latched.
 
         Parameters
         ----------
@@ -847,13 +874,20 @@ class StepController:
         Raises
         ------
         TargetError
-            If the target is refused (the running move goes on unchanged).
+            If the target is refused (the running move goes on unchanged); a
+            :class:`StallLatchedError` for the target of a stalled move.
 
         """
         value = self.check_target(target)
         active = self._state in (MOVING, SETTLING, SETTLED)
-        if active and abs(value - self._target) <= 0.5 * self._config.tolerance:
+        same = abs(value - self._target) <= 0.5 * self._config.tolerance
+        if active and same:
             return None
+        if self._state == STALLED and same:
+            raise StallLatchedError(
+                value, 'a target other than the stalled one, or the same after a stop',
+                f'target {value:.9g} rad is the one that stalled: ignored (the stall is latched; '
+                f'stop, or send another target, to try again)')
         if self._state == STALLED:
             # The fit describes the load that stalled (or one it outgrew); the load may be gone
             # now, and planning the new move with the stalled step would overshoot it.
@@ -889,15 +923,11 @@ class StepController:
             The stop command to send.
 
         """
-        c = self._config
-        running = self._pending is not None and self._pending.kind in ('burst', 'stop')
-        duration = (1.0 / c.coarse_frequency if running else 0.0) + self._v_hold / c.dc_slew_rate
         target = self._target
-        self._halt(IDLE, f'stopping by request at {self._x:.9g} rad')
+        self._halt(IDLE, f'stopping by request at {self._x:.9g} rad', wait=True)
         self._stop_target = target
         self._target = math.nan
-        if math.isfinite(self._t):
-            self._pending = _Pending('stop', self._t, duration, False, self._x)
+        if self._pending is not None:
             self._stopping = True
         else:
             self._stop_done()
@@ -945,11 +975,20 @@ class StepController:
         self._halt(ERROR, message)
         return STOP
 
-    def _halt(self, state, message):
+    def _halt(self, state, message, wait=False):
+        # The stop sent with it lets the running period finish and ramps the hold to 0 V:
+        # that is awaited like a command (a 'stop'), so that a new target plans from a rotor
+        # at rest, not from one still on its way down (wait=True waits for rest even when
+        # nothing runs, as a stop request reports where the rotor came to rest).
+        c = self._config
+        running = self._pending is not None and self._pending.kind in ('burst', 'stop')
+        duration = (1.0 / c.coarse_frequency if running else 0.0) + self._v_hold / c.dc_slew_rate
         self._stopping = False
         self._state = state
         self._message = message
         self._pending = None
+        if math.isfinite(self._t) and (wait or duration > 0.0):
+            self._pending = _Pending('stop', self._t, duration, False, self._x)
         self._phase = None
         self._v_hold = 0.0
 
@@ -1125,6 +1164,7 @@ class StepController:
         c = self._config
         self._no_progress += 1
         self._cap = max(1, self._cap // _BURST_GROWTH)
+        self._retry_cycles = 1  # dragged back: a longer burst would drag it farther
         moved = p.direction * (self._x - p.base)
         if self._no_progress >= c.stall_bursts:
             self._halt(STALLED, self._stall_message(
@@ -1145,6 +1185,17 @@ class StepController:
         self._phase = 'plan'
         c = self._config
         if p.kind == 'dc':
+            expected = self._estimator.dc_gain * abs(p.v_to - p.v_from)
+            if p.t_motion is None and expected > _DC_UNSEEN * c.rest_band:
+                # A DC level twists the stuck stator, and the rotor with it: no motion at all
+                # means the driver did not apply it (output disabled, commands not arriving)
+                # or the feedback is stuck. Going on would plan from a hold that is not there
+                # (and teach the step fit nonsense): stop.
+                return self.fault(
+                    f'DC hold {p.v_from:.4g} -> {p.v_to:.4g} V ({expected:.3g} rad expected) '
+                    f'moved nothing within start_timeout {c.start_timeout:g} s: the driver did '
+                    f'not apply it (output disabled?) or the feedback is stuck; move to '
+                    f'{self._target:.9g} rad stopped')
             dv = p.v_to - p.v_from
             if abs(dv) >= _DC_LEARN_MIN_V:
                 self._estimator.update_dc(dv, self._x - p.x_cmd)
@@ -1161,14 +1212,25 @@ class StepController:
             # once the load is gone). The burst limit shrinks, and a stall ends the move.
             self._no_progress += 1
             self._cap = max(1, self._cap // _BURST_GROWTH)
+            # A burst from rest starts with a cycle that a load shortens far more than the
+            # cycles after it (Table 2, 480 V backward: at half the stall torque one cycle
+            # from rest nets 1.3e-5 rad, 6 % of its unloaded 2.05e-4 rad, and each further
+            # cycle 2.19e-4 rad; at 0.8 of it the first cycle goes 9.8e-5 rad the wrong way
+            # and each further one 8.8e-5 rad the right way): a short burst without progress
+            # proves no stall, so the retry is four times as long (the rotor was not dragged
+            # back, see _abort_burst, and a retry that overshoots is cut, _passed_target).
+            self._retry_cycles = min(c.max_burst_cycles, _BURST_GROWTH * p.cycles)
             if self._no_progress >= c.stall_bursts:
+                still = (f', no motion at all within start_timeout {c.start_timeout:g} s: '
+                         'driver output disabled?' if p.t_motion is None else '')
                 self._halt(STALLED, self._stall_message(
                     f'last burst of {p.cycles} cycles moved {observed:.3g} rad, '
-                    f'{nominal:.3g} rad expected unloaded'))
+                    f'{nominal:.3g} rad expected unloaded{still}'))
                 return STOP
         else:
             self._estimator.update(p.direction, p.amplitude, p.cycles, observed)
             self._no_progress = 0
+            self._retry_cycles = 1
             if predicted > 0 and _CONSISTENT[0] <= observed / predicted <= _CONSISTENT[1]:
                 self._cap = min(c.max_burst_cycles, self._cap * _BURST_GROWTH)
         return None
@@ -1196,7 +1258,8 @@ class StepController:
         c = self._config
         x = self._x
         err = self._target - x
-        if abs(err) <= c.tolerance:
+        # (a hold above max_amplitude, which was lowered under it, must come down first)
+        if abs(err) <= c.tolerance and self._v_hold <= c.max_amplitude:
             self._phase = 'hold'
             self._t_in = self._t
             if self._state == MOVING:
@@ -1223,12 +1286,19 @@ class StepController:
         est = self._estimator
         v_c = c.coarse_amplitude
         if distance <= est.predict(direction, v_c, 1):
+            if self._no_progress:
+                # the retry of a burst without progress: longer, at the coarse amplitude (see
+                # _evaluate); the DC finish takes up what it overshoots
+                return self._retry_cycles, v_c
             # near: one cycle at the amplitude whose predicted step covers the distance
             grid = np.linspace(c.min_amplitude, v_c, 97)
             pred = np.array([est.predict(direction, v, 1) for v in grid])
             return 1, float(grid[int(np.argmin(np.abs(pred - distance)))])
         step = est.per_cycle(direction, v_c)
-        exact = (distance - est.table.start_offset(direction, v_c)) / step
+        # clipped well above any burst limit: an absurd distance (a finite but huge sample)
+        # must give the longest burst, not an infinite cycle count
+        exact = min((distance - est.table.start_offset(direction, v_c)) / step,
+                    4.0 * c.max_burst_cycles + _LONG_BURST)
         if exact > _LONG_BURST:
             cycles = int(math.floor(exact * (1.0 - _APPROACH_MARGIN)))
         else:
@@ -1237,7 +1307,10 @@ class StepController:
             # the very first burst this way trusts the model guess only half-way (a load
             # would make it go too far, or not far enough)
             cycles = int(math.ceil(cycles / 2))
-        return max(1, min(cycles, self._cap)), v_c
+        cycles = max(1, min(cycles, self._cap))
+        if self._no_progress:
+            cycles = max(cycles, self._retry_cycles)
+        return cycles, v_c
 
     def _send_dc(self, level):
         c = self._config
@@ -1274,6 +1347,7 @@ class StepController:
         self._steps = 0
         self._bursts = 0
         self._no_progress = 0
+        self._retry_cycles = 1
         self._cap = self._config.first_burst_cycles
         self._t_start = math.nan
         self._t_clock = math.nan  # start of the move_timeout clock: the move, or a correction

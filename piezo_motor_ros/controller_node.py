@@ -21,8 +21,10 @@ cycles]``, the sim node's command), ``~/status`` (diagnostic_msgs/DiagnosticStat
 change of state and at ``status_rate``) and ``/diagnostics`` (diagnostic_msgs/DiagnosticArray,
 1 Hz and on every change of state). Service ``~/stop`` (std_srvs/Trigger): 0 V at once (at the
 end of the running sawtooth period), answered when the rotor is at rest with where it stopped
-(or after ``feedback_timeout`` with the last position). Changing ``coarse_frequency`` or
-``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps; that
+(or after ``feedback_timeout`` with the last position; ``success: false`` when a new target
+arrived meanwhile). After a stall the same target is refused (logged at most every 5 s) until
+``~/stop`` or another target: a streamed goal does not re-arm a stalled move. Changing
+``coarse_frequency`` or ``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps; that
 takes ~0.06 s at 1 kHz and up to 2.6 s at 1 Hz, during which the node reads no feedback (the
 watchdog does not count that time).
 
@@ -267,6 +269,11 @@ class ControllerNode(Node):
         was = self._controller.state
         try:
             cmd = self._controller.set_target(value)
+        except ctl.StallLatchedError as err:
+            # a streamed goal repeats this at its own rate: say it, but not every time
+            self.get_logger().warn(f'{source}: {err}', throttle_duration_sec=5.0)
+            self._publish_status(note=f'rejected {source}: {err}')
+            return
         except ctl.TargetError as err:
             self.get_logger().warn(f'{source}: {err}')
             self._publish_status(note=f'rejected {source}: {err}')
@@ -328,8 +335,19 @@ class ControllerNode(Node):
             self.destroy_timer(timer)
             if not at_rest:
                 self._controller.stop_wait_expired()
+        status = self._controller.status()
+        if status.state != ctl.IDLE:
+            # a target arrived while the stop waited for rest: the rotor did not come to rest
+            # idle, and the answer must not pass the new move's status off as the stop's
+            response.success = False
+            response.message = (f'stop superseded by a new target before the rotor came to '
+                                f'rest (at {status.position:.9g} rad then); now: '
+                                f'{status.message}')
+            self.get_logger().warn(response.message)
+            self._publish_status()
+            return response
         response.success = True
-        response.message = self._controller.status().message
+        response.message = status.message
         self.get_logger().info(response.message)
         self._publish_status()
         return response

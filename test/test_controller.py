@@ -94,7 +94,7 @@ def test_config_defaults_match_the_issue():
 @pytest.mark.parametrize('name, value', [
     ('tolerance', 0.0), ('tolerance', math.nan), ('settle_time', -1.0),
     ('coarse_duty', 1.5), ('stall_bursts', 2.5), ('stall_bursts', True),
-    ('max_frequency', 'fast'),
+    ('max_frequency', 'fast'), ('stall_bursts', math.inf), ('first_burst_cycles', math.nan),
 ])
 def test_config_rejects_bad_values_naming_field_value_and_range(name, value):
     with pytest.raises(ParameterError) as err:
@@ -208,6 +208,21 @@ def test_moves_settle_at_half_the_stall_torque(table, stall_torque, distance):
     assert status.elapsed <= time_bound(abs(distance), mean_step(direction, load))
 
 
+@pytest.mark.parametrize('fraction', [0.5, 0.8])
+@pytest.mark.parametrize('distance', [-1e-4, -3e-4])
+def test_short_backward_moves_settle_against_a_load_that_spoils_the_first_cycle(
+        table, stall_torque, fraction, distance):
+    # A load opposing backward motion (negative) leaves a backward burst from rest with a
+    # first cycle that nets ~0 (half the stall torque) or goes the wrong way (0.8 of it),
+    # while every further cycle steps 50 % or 20 % of the unloaded step: three 1-cycle
+    # bursts were taken for a stall.
+    controller, model = make(table, -fraction * stall_torque)
+    start, _ = move(controller, model, distance)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert abs(model.state[2] - (start + distance)) <= TOL
+
+
 def test_estimator_learns_the_loaded_steps(table, stall_torque):
     load = 0.5 * stall_torque
     controller, model = make(table, load)
@@ -238,6 +253,93 @@ def test_above_the_stall_torque_it_stalls_and_stops(table, stall_torque, factor)
     assert status.progress < 0.0
     # (the loaded bristles still creep by picoradians)
     assert tail.position.max() - tail.position.min() <= 1e-9
+
+
+def test_a_stall_is_latched_against_the_same_target(table, stall_torque):
+    controller, model = make(table, 1.3 * stall_torque)
+    start, _ = move(controller, model, 0.01, duration=5.0)
+    assert controller.state == ctl.STALLED
+    # a streamed goal repeats the target: each retry would drive against the overload again
+    for _ in range(3):
+        with pytest.raises(ctl.StallLatchedError, match='stalled: ignored'):
+            controller.set_target(start + 0.01)
+    assert controller.state == ctl.STALLED
+    held = ctl.run_closed_loop(controller, model, 0.2, SAMPLE)
+    assert not held.commands
+    # a stop clears it, and the same target is a new attempt
+    controller.stop()
+    assert controller.set_target(start + 0.01) is None
+    assert controller.state == ctl.MOVING
+    # so is another target without a stop
+    controller, model = make(table, 1.3 * stall_torque)
+    start, _ = move(controller, model, 0.01, duration=5.0)
+    assert controller.state == ctl.STALLED
+    controller.set_target(start - 0.01)
+    assert controller.state == ctl.MOVING
+
+
+def test_a_dc_hold_the_driver_does_not_apply_stops_the_move(table):
+    controller, model = make(table)
+    start, _ = move(controller, model, 3e-4)
+    assert controller.state == ctl.SETTLED and controller.dc_level > 100.0
+    # the output stage goes off: the driver ramps to 0 V and refuses commands (as sim_node
+    # does); the hold the controller planned with is gone
+    model.enabled = False
+    refused = 0
+    t = float(model.time)
+    while model.time < t + 3.0 and controller.state != ctl.ERROR:
+        model.advance(model.time + SAMPLE)
+        cmd = controller.update(model.time, float(model.state[2]))
+        if cmd is not None:
+            with pytest.raises(RuntimeError):
+                model.command(cmd)
+            refused += 1
+    status = controller.status()
+    assert status.state == ctl.ERROR, status.message
+    assert 'moved nothing' in status.message and 'output disabled' in status.message
+    # It stopped before any burst, within a few DC corrections: those sent while the ramp to
+    # 0 V still moves the rotor see that motion as theirs (measured: the third stops it).
+    assert status.bursts == 0 and refused <= 3
+    assert model.time - t < 3.0
+
+
+def test_a_huge_finite_sample_plans_the_longest_burst_not_a_crash(table):
+    controller, _ = make(table)
+    controller.set_target(0.0)
+    controller.update(0.01, 0.0)
+    cmd = controller.update(0.012, -1e306)
+    assert cmd.cycles == CONFIG.first_burst_cycles and cmd.direction == 1
+
+
+@pytest.mark.parametrize('how', ['stop', 'fault'])
+def test_a_target_after_a_stop_or_fault_plans_from_rest(table, how):
+    # From a 550 V hold the ramp to 0 V takes 55 ms; a target inside the DC window planned
+    # while the rotor is still on its way down took a needless backward step.
+    controller, model = make(table)
+    start, _ = move(controller, model, 6e-4)
+    model.command(controller.stop() if how == 'stop' else controller.fault('test fault'))
+    target = start + 3e-4
+    controller.set_target(target)
+    result = ctl.run_closed_loop(controller, model, 3.0, SAMPLE, LATENCY,
+                                 stop_when=lambda c: c.state in DONE)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert status.bursts == 0
+    assert result.position.min() >= target - 3.01e-4
+
+
+def test_lowering_max_amplitude_below_the_hold_brings_it_down(table):
+    controller, model = make(table)
+    start, _ = move(controller, model, 6.5e-4)
+    assert controller.dc_level > 550.0
+    assert controller.configure(dataclasses.replace(CONFIG, max_amplitude=480.0)) is None
+    assert controller.state == ctl.SETTLING and 're-planning' in controller.status().message
+    ctl.run_closed_loop(controller, model, 3.0, SAMPLE, LATENCY,
+                        stop_when=lambda c: c.state in DONE)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert status.dc_level <= 480.0
+    assert abs(model.state[2] - (start + 6.5e-4)) <= TOL
 
 
 def test_retarget_mid_move_cuts_the_burst_at_once(table):

@@ -233,6 +233,25 @@ def test_stop_request_stops_driving_and_reports_where(rig):
     assert msg is not None and 'stopped by request at' in msg.message
 
 
+def test_a_stop_superseded_by_a_new_target_says_so(rig):
+    r = rig()
+    r.target.publish(Float64(data=0.1))
+    assert r.graph.spin_until(lambda: r.sim.model.state[2] > 0.01, 10.0)
+    assert r.graph.spin_until(r.stop.service_is_ready, 5.0)
+    future = r.stop.call_async(Trigger.Request())
+    # the stop is under way (idle, waiting for rest) when a new target comes
+    assert r.graph.spin_until(lambda: r.ctl.state == ctl.IDLE, 5.0)
+    r.target.publish(Float64(data=0.05))
+    assert r.graph.spin_until(future.done, 10.0)
+    response = future.result()
+    # not "success, moving to 0.05 rad": the rotor never came to rest idle
+    assert not response.success
+    assert response.message.startswith('stop superseded by a new target')
+    assert 'moving to 0.05 rad' in response.message
+    assert r.graph.spin_until(lambda: r.ctl.state in DONE, 30.0)
+    assert r.ctl.state == ctl.SETTLED
+
+
 def test_target_outside_the_soft_limits_is_rejected(rig):
     r = rig(controller={'soft_limit_lower': -0.2, 'soft_limit_upper': 0.2})
     r.target.publish(Float64(data=0.5))
