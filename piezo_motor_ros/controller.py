@@ -90,6 +90,9 @@ _WINDOW_AIM = {1: 0.5, -1: 0.25}
 # off leaves a little way to go instead of an overshoot.
 _LONG_BURST = 10
 _APPROACH_MARGIN = 0.03
+# A burst without progress that went back by more than this many unloaded steps per cycle was
+# dragged by an overload (it is not retried longer).
+_DRAGGED = 0.5
 # A burst "went as predicted" (its limit may grow) when observed / predicted is in this range.
 _CONSISTENT = (0.5, 2.0)
 _BURST_GROWTH = 4
@@ -1215,11 +1218,17 @@ class StepController:
             # A burst from rest starts with a cycle that a load shortens far more than the
             # cycles after it (Table 2, 480 V backward: at half the stall torque one cycle
             # from rest nets 1.3e-5 rad, 6 % of its unloaded 2.05e-4 rad, and each further
-            # cycle 2.19e-4 rad; at 0.8 of it the first cycle goes 9.8e-5 rad the wrong way
-            # and each further one 8.8e-5 rad the right way): a short burst without progress
-            # proves no stall, so the retry is four times as long (the rotor was not dragged
-            # back, see _abort_burst, and a retry that overshoots is cut, _passed_target).
-            self._retry_cycles = min(c.max_burst_cycles, _BURST_GROWTH * p.cycles)
+            # cycle 2.19e-4 rad; at 0.8 of it the first cycle goes 9.8e-5 rad, 0.22 of an
+            # unloaded step, the wrong way and each further one 8.8e-5 rad the right way): a
+            # short burst without progress proves no stall, so the retry is four times as
+            # long (a retry that overshoots is cut, _passed_target). Not after a burst that
+            # went back by more than half a step per cycle: that is an overload dragging the
+            # rotor (at twice the stall torque a step per cycle), and a longer retry would
+            # only drag it farther (measured: 4.7 times farther by the stall).
+            dragged = observed < -_DRAGGED * p.cycles * self._estimator.table.per_cycle(
+                p.direction, p.amplitude)
+            self._retry_cycles = (1 if dragged
+                                  else min(c.max_burst_cycles, _BURST_GROWTH * p.cycles))
             if self._no_progress >= c.stall_bursts:
                 still = (f', no motion at all within start_timeout {c.start_timeout:g} s: '
                          'driver output disabled?' if p.t_motion is None else '')

@@ -24,9 +24,9 @@ end of the running sawtooth period), answered when the rotor is at rest with whe
 (or after ``feedback_timeout`` with the last position; ``success: false`` when a new target
 arrived meanwhile). After a stall the same target is refused (logged at most every 5 s) until
 ``~/stop`` or another target: a streamed goal does not re-arm a stalled move. Changing
-``coarse_frequency`` or ``coarse_duty`` re-simulates the model-based step guess and forgets the learned steps; that
-takes ~0.06 s at 1 kHz and up to 2.6 s at 1 Hz, during which the node reads no feedback (the
-watchdog does not count that time).
+``coarse_frequency`` or ``coarse_duty`` re-simulates the model-based step guess and forgets
+the learned steps; that takes ~0.06 s at 1 kHz and up to 2.6 s at 1 Hz, during which the node
+reads no feedback (the watchdog does not count that time).
 
 Every parameter is validated at start-up as ``ros2 param set`` validates it: a bad value ends
 the node with exit status 1 and ``bad start-up parameters: ...`` naming it, its value and the
@@ -85,6 +85,8 @@ _NODE_FLOATS = {
     'status_rate': (10.0, 'Hz', 'rate of ~/status (it is also sent on every change of state)',
                     0.1, 1000.0),
 }
+#: Names of the node's own parameters (beside :data:`controller.CONFIG_SPECS` and the model's).
+NODE_PARAMETER_NAMES = (*_NODE_FLOATS, 'joint_name')
 _WATCHDOG_PERIOD = 0.05
 _DIAGNOSTICS_PERIOD = 1.0
 # Joint samples arrive in batches from drivers that step their model in a timer: deep enough to
