@@ -101,6 +101,9 @@ commands from topics apply at the next batch boundary.
 
 Bad input
 ---------
+A start-up parameter that neither ``sim_node`` nor ``controller_node`` declares (a typo such as
+``publish_rat``) is named in a warning, with the closest valid name, and in diagnostics
+(``ignored_start_up_parameters``); rclpy itself would ignore it in silence.
 A malformed drive (wrong length, non-finite, out of range), a load torque that is non-finite or
 outside [-1, 1] N·m, or a rejected parameter set is logged as a warning naming the field, the
 value and the allowed range, counted in diagnostics, and ignored: the drive carries on as it
@@ -114,19 +117,20 @@ physics time, so it recovers from any such state. No non-finite value is ever pu
 """
 
 import argparse
-import dataclasses
+import difflib
 import math
 import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from piezo_motor_ros import fast, regime
-from piezo_motor_ros.drive import DriveCommand, DriveError, MAX_CYCLES, MIN_FREQUENCY
-from piezo_motor_ros.model import (DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MAX_LOAD_TORQUE,
-                                   MotorModel)
+from piezo_motor_ros import controller, fast, regime
+from piezo_motor_ros.controller_node import NODE_PARAMETER_NAMES as CONTROLLER_NODE_PARAMETERS
+from piezo_motor_ros.drive import DriveCommand, DriveError
+from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.node_params import MAX_PUBLISH_RATE, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.vibrometer import DEFAULT_OVERSAMPLING, encode_chunk, Vibrometer
+from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -144,16 +148,12 @@ from std_msgs.msg import Float64, Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 _NS_PER_S = 1_000_000_000
-_INT32_MAX = 2 ** 31 - 1
 #: Longest advance of one wall-mode timer callback, in batch periods.
 MAX_BATCHES_PER_CALLBACK = 5
 #: How long the lag must stay over its limit before a warning is logged [s of wall time].
 LAG_WARN_AFTER = 0.5
 #: Integrator failures in a row after which the motor is reset to rest.
 RESET_AFTER_FAILURES = 3
-
-#: Highest ``publish_rate`` [Hz] (the parameter's range).
-MAX_PUBLISH_RATE = 10000.0
 
 
 def joint_states_depth(batch_period):
@@ -187,154 +187,6 @@ def _reliable(depth):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-
-
-@dataclasses.dataclass(frozen=True)
-class NodeParameter:
-    """
-    Schema of one node parameter.
-
-    ``default`` fixes the type (str, float, int); floats accept ints. ``minimum`` and
-    ``maximum`` are inclusive unless ``min_exclusive``; ``choices`` restricts strings, or
-    integers to the two ends of their range (the ROS descriptor then steps from one to the
-    other, so it admits exactly the choices).
-    """
-
-    name: str
-    default: object
-    unit: str
-    description: str
-    minimum: float = None
-    maximum: float = None
-    read_only: bool = False
-    min_exclusive: bool = False
-    choices: tuple = None
-
-    def __post_init__(self):
-        """Check that integer choices are the ends of the range (see the class notes)."""
-        if (self.choices and isinstance(self.default, int)
-                and set(self.choices) != {self.minimum, self.maximum}):
-            raise ValueError(f'{self.name}: integer choices must be the range ends')
-
-    def allowed(self):
-        """
-        Describe the allowed values.
-
-        Returns
-        -------
-        str
-            For example ``'> 0 and <= 10000 Hz'``.
-
-        """
-        if self.choices and isinstance(self.default, int):
-            return ' or '.join(f'{c:+d}' for c in self.choices)
-        if self.choices:
-            return 'one of ' + ', '.join(repr(c) for c in self.choices)
-        if isinstance(self.default, str):
-            return 'a non-empty string'
-        low = '>' if self.min_exclusive else '>='
-        kind = 'an integer ' if isinstance(self.default, int) else ''
-        # integers in full: 2147483647, not 2.14748e+09
-        fmt = 'd' if kind else 'g'
-        unit = f' {self.unit}' if self.unit and self.unit != '1' else ''
-        return f'{kind}{low} {self.minimum:{fmt}} and <= {self.maximum:{fmt}}{unit}'
-
-    def check(self, value):
-        """
-        Validate a value.
-
-        Parameters
-        ----------
-        value : object
-            The candidate value.
-
-        Returns
-        -------
-        object
-            The normalised value (floats for float parameters).
-
-        Raises
-        ------
-        ParameterError
-            Naming the parameter, the value and the allowed range.
-
-        """
-        if isinstance(self.default, str):
-            ok = isinstance(value, str) and value != '' and (
-                not self.choices or value in self.choices)
-            if not ok:
-                raise ParameterError(self.name, value, self.allowed())
-            return value
-        wanted = float if isinstance(self.default, float) else int
-        numeric = isinstance(value, (int, float)) and not isinstance(value, bool)
-        if not numeric or (wanted is int and not isinstance(value, int)):
-            raise ParameterError(self.name, value, self.allowed(),
-                                 f'parameter {self.name!r} = {value!r} has the wrong type '
-                                 f'{type(value).__name__}: must be {self.allowed()}')
-        value = wanted(value)
-        low_ok = value > self.minimum if self.min_exclusive else value >= self.minimum
-        if not (math.isfinite(value) and low_ok and value <= self.maximum):
-            raise ParameterError(self.name, value, self.allowed())
-        if self.choices and value not in self.choices:
-            raise ParameterError(self.name, value, self.allowed())
-        return value
-
-
-def _p(*args, **kwargs):
-    return NodeParameter(*args, **kwargs)
-
-
-#: Node parameters (the model's are :data:`piezo_motor_ros.params.PARAMETER_SPECS`).
-NODE_PARAMETERS = {p.name: p for p in (
-    _p('joint_name', 'piezo_rotor', '', 'rotor joint name in joint_states; the stator is '
-       '<joint_name>_stator', read_only=True),
-    _p('publish_rate', 500.0, 'Hz', 'joint_states rate (one message per sample)', 0.0,
-       MAX_PUBLISH_RATE, min_exclusive=True),
-    _p('time_mode', 'wall', '', 'wall: simulated time tracks the wall clock; sim: publish '
-       '/clock and run at real_time_factor', read_only=True, choices=('wall', 'sim')),
-    _p('real_time_factor', 1.0, '1', 'simulated seconds per wall second in time_mode sim '
-       '(0 = as fast as possible); ignored in wall mode', 0.0, 1000.0),
-    _p('max_frequency', DEFAULT_MAX_FREQUENCY, 'Hz', 'largest accepted drive frequency',
-       MIN_FREQUENCY, 1e5, read_only=True),
-    _p('dc_slew_rate', DEFAULT_SLEW_RATE, 'V/s', 'voltage ramp rate for DC moves and stops',
-       0.0, 1e9, min_exclusive=True),
-    _p('load_torque', 0.0, 'N·m', 'load on the rotor at start-up, + opposes forward motion '
-       '(change it at run time on the load_torque topic)', -MAX_LOAD_TORQUE, MAX_LOAD_TORQUE,
-       read_only=True),
-    _p('drive.amplitude', 0.0, 'V', 'start-up drive amplitude (<= max_voltage; 0 = idle)',
-       0.0, 1e4, read_only=True),
-    _p('drive.frequency', 0.0, 'Hz', 'start-up drive frequency: 0 = DC hold, else >= '
-       f'{MIN_FREQUENCY:g} Hz and <= max_frequency', 0.0, 1e5, read_only=True),
-    _p('drive.duty', 0.0, '1', 'start-up fraction of the period taken by the fall', 0.0, 1.0,
-       read_only=True),
-    _p('drive.direction', 1, '', 'start-up direction, +1 or -1', -1, 1, read_only=True,
-       choices=(1, -1)),
-    _p('drive.cycles', 0, 'count', 'start-up burst length, 0 = continuous', 0, MAX_CYCLES,
-       read_only=True),
-    _p('vibrometer.sample_rate', 100000.0, 'Hz', 'vibrometer sample rate', 0.0, 1e7,
-       read_only=True, min_exclusive=True),
-    _p('vibrometer.radius', 0.001, 'm', 'radius of the measured spot on the rotor', 0.0, 1.0,
-       read_only=True, min_exclusive=True),
-    _p('vibrometer.noise_density', 0.0, '(m/s)/sqrt(Hz)', 'white velocity noise density',
-       0.0, 1.0),
-    _p('vibrometer.bandwidth', 20000.0, 'Hz', 'vibrometer low-pass bandwidth (>= '
-       'sample_rate / 1000 and < sample_rate / 2)', 0.0, 5e6, read_only=True,
-       min_exclusive=True),
-    _p('vibrometer.oversampling', DEFAULT_OVERSAMPLING, 'count', 'rotor-angle samples per '
-       'vibrometer sample, the anti-aliasing grid (1 = interval means only: cheaper, but '
-       'slip transients near multiples of sample_rate fold into the band)', 1, 64,
-       read_only=True),
-    _p('vibrometer.seed', 0, '', 'seed of the vibrometer noise', 0, _INT32_MAX,
-       read_only=True),
-    _p('integrator.max_step', fast.DEFAULT_MAX_STEP, 's', 'largest step of the fast '
-       'integrator', fast.DEFAULT_MIN_STEP, fast.DEFAULT_STICK_STEP),
-    _p('integrator.torque_step', fast.DEFAULT_TORQUE_STEP, 'N·m', 'largest change of the '
-       'friction torque between fast-integrator steps (raise it for speed at high friction, '
-       'at the cost of accuracy; 1 = no bound)', 0.0, fast.MAX_TORQUE_STEP,
-       min_exclusive=True),
-    _p('integrator.batch_rate', 100.0, 'Hz', 'simulation batches per second (wall timer rate; '
-       'in sim mode batches of 1/batch_rate s)', 1.0, 1000.0, read_only=True),
-)}
 
 
 def _descriptor(name):
@@ -476,6 +328,7 @@ class SimNode(Node):
                        else NODE_PARAMETERS[name].default)
             self.declare_parameter(name, default, _descriptor(name))
         values = {name: self.get_parameter(name).value for name in names}
+        self._ignored = self._unknown_overrides()
         cfg = {name: spec.check(values[name]) for name, spec in NODE_PARAMETERS.items()}
         params = MotorParams.from_mapping({k: values[k] for k in PARAMETER_SPECS})
         self._cfg = cfg
@@ -570,6 +423,30 @@ class SimNode(Node):
     def model(self):
         """Return the :class:`~piezo_motor_ros.model.MotorModel` being simulated."""
         return self._model
+
+    def _unknown_overrides(self):
+        """
+        Warn about start-up parameters that no node of this package declares.
+
+        rclpy ignores start-up values of undeclared names without a word, as a node sharing a
+        params file with another must (the controller's keys reach this node too); a name that
+        neither node declares is a typo, and a typo ignored in silence is a lost setting.
+        """
+        known = (set(PARAMETER_SPECS) | set(NODE_PARAMETERS) | set(controller.CONFIG_SPECS)
+                 | set(CONTROLLER_NODE_PARAMETERS) | {'use_sim_time'})
+        unknown = tuple(sorted(n for n in self._parameter_overrides
+                               if n not in known and not n.startswith('qos_overrides.')))
+        for name in unknown:
+            close = difflib.get_close_matches(name, sorted(known), n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ''
+            self.get_logger().warn(f"start-up parameter '{name}' is not a parameter of "
+                                   f'sim_node or controller_node: ignored{hint}')
+        return unknown
+
+    @property
+    def ignored_parameters(self):
+        """Return the start-up parameter names that were ignored as unknown (sorted)."""
+        return self._ignored
 
     @property
     def counts(self):
@@ -974,6 +851,7 @@ class SimNode(Node):
             'rejected_drive_disabled': self._counts['drive_rejected_disabled'],
             'rejected_load_torque': self._counts['load_torque_rejected'],
             'rejected_parameters': self._counts['parameters_rejected'],
+            'ignored_start_up_parameters': ', '.join(self._ignored) or 'none',
             'accepted_drive': self._counts['drive_accepted'],
             'accepted_load_torque': self._counts['load_torque_accepted'],
             'accepted_parameters': self._counts['parameters_accepted'],

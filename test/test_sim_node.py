@@ -721,6 +721,19 @@ def test_shipped_params_file_is_valid_and_fully_used(graph):
                          'integrator.batch_rate'}
 
 
+def test_start_up_parameters_no_node_declares_are_named_as_ignored(graph):
+    # typos, next to a controller key the shared file may hold for controller_node
+    node = _sim_node(graph, **{'k_thetaa': 1.0, 'publish_rat': 2.0, 'drive__amplitud': 1.0,
+                               'coarse_frequency': 500.0, 'k_theta': 300.0})
+    assert node.ignored_parameters == ('drive.amplitud', 'k_thetaa', 'publish_rat')
+    assert node.model.params.k_theta == 300.0
+    probe = _probe(graph)
+    diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
+    assert graph.spin_until(lambda: _diagnostics(diagnostics, '/sim_node') is not None, 10.0)
+    assert (_diagnostics(diagnostics, '/sim_node')['ignored_start_up_parameters']
+            == 'drive.amplitud, k_thetaa, publish_rat')
+
+
 # ------------------------------------------------------------------ graph
 def test_two_nodes_in_two_namespaces_stay_independent(graph):
     probe = _probe(graph)
