@@ -26,6 +26,7 @@ import math
 import numbers
 
 import numpy as np
+from piezo_motor_ros.params import format_value
 
 _EMPTY = np.empty((0, 4), dtype=np.float64)
 
@@ -59,16 +60,24 @@ class DriveError(ValueError):
         self.value = value
         self.allowed = allowed
         if message is None:
-            message = f'drive {field!r} = {value!r} is out of range: must be {allowed}'
+            message = (f'drive {field!r} = {format_value(value)} is out of range: must be '
+                       f'{allowed}')
         super().__init__(message)
 
 
 def _number(field, value, allowed):
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise DriveError(field, value, allowed,
-                         f'drive {field!r} = {value!r} has the wrong type '
+                         f'drive {field!r} = {format_value(value)} has the wrong type '
                          f'{type(value).__name__}: must be a number {allowed}')
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        # an int beyond the float range (e.g. ``simulate --cycles 1000...0``): outside every
+        # range of a drive field
+        raise DriveError(field, value, allowed,
+                         f'drive {field!r} = {format_value(value)} is out of range: must be '
+                         f'{allowed}') from None
     if not math.isfinite(value):
         raise DriveError(field, value, allowed,
                          f'drive {field!r} = {value!r} is not finite: must be {allowed}')

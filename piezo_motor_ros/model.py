@@ -15,7 +15,7 @@ from piezo_motor_ros import fast, reference, regime
 from piezo_motor_ros.drive import Drive
 from piezo_motor_ros.integration import (COL_FRICTION, COL_OMEGA_P, COL_OMEGA_S, COL_THETA_P,
                                          COL_THETA_S, COL_VOLTAGE, COL_Z, IntegrationResult)
-from piezo_motor_ros.params import default_params, MotorParams, ParameterError
+from piezo_motor_ros.params import default_params, format_value, MotorParams, ParameterError
 
 INTEGRATORS = ('fast', 'reference')
 
@@ -28,6 +28,50 @@ DEFAULT_MAX_FREQUENCY = 20000.0
 #: Largest load torque magnitude [N·m]: ~4000 times the static friction of Table 2, far past
 #: any stall; larger values are unit slips (mN·m for N·m), not loads.
 MAX_LOAD_TORQUE = 1.0
+
+
+def _real(name, value, allowed):
+    """
+    Convert a setting to a float, or raise ParameterError naming it, its value and ``allowed``.
+
+    Parameters
+    ----------
+    name : str
+        The setting (``'load_torque'``, ``'max_step'``, ``'torque_step'``).
+    value : object
+        The candidate value.
+    allowed : str
+        The allowed range, for the message.
+
+    Returns
+    -------
+    float
+        The value as a float, finite or not (the caller checks its range).
+
+    Raises
+    ------
+    ParameterError
+        For a bool, a value that is not a number, or an int beyond the float range.
+
+    """
+    # bool is an int subclass: True for a torque is a mistake, not 1.0 N·m (params.py
+    # refuses it for the model's torques alike)
+    if isinstance(value, (bool, np.bool_)):
+        raise ParameterError(name, value, allowed,
+                             f'parameter {name!r} = {value!r} has the wrong type '
+                             f'{type(value).__name__}: must be a number {allowed}')
+    try:
+        return float(value)
+    except OverflowError:
+        # an int beyond the float range: far outside every range of these settings
+        raise ParameterError(name, value, allowed,
+                             f'parameter {name!r} = {format_value(value)} is out of range: '
+                             f'must be {allowed}') from None
+    except (TypeError, ValueError):
+        # float() takes what it can read as a number (numpy scalars, '1e-5'), as it did
+        raise ParameterError(name, value, allowed,
+                             f'parameter {name!r} = {format_value(value)} is not a number: '
+                             f'must be a number {allowed}') from None
 
 
 @dataclasses.dataclass
@@ -160,11 +204,11 @@ class MotorModel:
 
     @max_step.setter
     def max_step(self, value):
-        value = float(value)
+        allowed = f'>= {fast.DEFAULT_MIN_STEP:g} s and <= {fast.DEFAULT_STICK_STEP:g} s'
+        value = _real('max_step', value, allowed)
         if not (math.isfinite(value) and fast.DEFAULT_MIN_STEP <= value
                 <= fast.DEFAULT_STICK_STEP):
-            raise ParameterError('max_step', value, f'>= {fast.DEFAULT_MIN_STEP:g} s and <= '
-                                 f'{fast.DEFAULT_STICK_STEP:g} s')
+            raise ParameterError('max_step', value, allowed)
         self._max_step = value
 
     @property
@@ -174,10 +218,10 @@ class MotorModel:
 
     @torque_step.setter
     def torque_step(self, value):
-        value = float(value)
+        allowed = f'> 0 N·m and <= {fast.MAX_TORQUE_STEP:g} N·m'
+        value = _real('torque_step', value, allowed)
         if not (math.isfinite(value) and 0.0 < value <= fast.MAX_TORQUE_STEP):
-            raise ParameterError('torque_step', value,
-                                 f'> 0 N·m and <= {fast.MAX_TORQUE_STEP:g} N·m')
+            raise ParameterError('torque_step', value, allowed)
         self._torque_step = value
 
     @property
@@ -202,11 +246,8 @@ class MotorModel:
 
     @load_torque.setter
     def load_torque(self, value):
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ParameterError('load_torque', value, 'a finite number in N·m') from None
         allowed = f'>= {-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m'
+        value = _real('load_torque', value, allowed)
         if not (math.isfinite(value) and abs(value) <= MAX_LOAD_TORQUE):
             raise ParameterError('load_torque', value, allowed)
         self._load = value

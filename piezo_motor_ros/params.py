@@ -40,8 +40,44 @@ class ParameterError(ValueError):
         self.value = value
         self.allowed = allowed
         if message is None:
-            message = f'parameter {name!r} = {value!r} is invalid: must be {allowed}'
+            message = (f'parameter {name!r} = {format_value(value)} is invalid: must be '
+                       f'{allowed}')
         super().__init__(message)
+
+
+def format_value(value):
+    """
+    Show a value in an error message: its repr, unless it is an int too large for a float.
+
+    Such an int is outside every range of a float parameter, and its repr runs to hundreds of
+    digits (past 4300 digits ``repr`` itself raises), so it is shown in scientific notation.
+
+    Parameters
+    ----------
+    value : object
+        The offending value.
+
+    Returns
+    -------
+    str
+        ``repr(value)``, or for example ``'1.000000e+400 (an int too large for a float)'``.
+
+    """
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        magnitude = abs(int(value))
+        try:
+            float(magnitude)
+        except OverflowError:
+            # log10 of an int locates its leading seven or eight digits (shown cut, not
+            # rounded) without str() of the whole, which refuses ints beyond
+            # sys.get_int_max_str_digits()
+            shift = max(int(math.log10(magnitude)) - 7, 0)
+            lead = str(magnitude // 10 ** shift)
+            exponent = shift + len(lead) - 1
+            sign = '-' if value < 0 else ''
+            return (f'{sign}{lead[0]}.{lead[1:7]}e+{exponent} '
+                    '(an int too large for a float)')
+    return repr(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,15 +169,23 @@ class ParamSpec:
             if isinstance(value, (bool, np.bool_)):
                 return bool(value)
             raise ParameterError(self.name, value, self.allowed(),
-                                 f'parameter {self.name!r} = {value!r} has the wrong type '
-                                 f'{type(value).__name__}: must be {self.allowed()}')
+                                 f'parameter {self.name!r} = {format_value(value)} has the '
+                                 f'wrong type {type(value).__name__}: must be '
+                                 f'{self.allowed()}')
         # bool is an int subclass: True for a torque is a mistake, not 1.0
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             raise ParameterError(self.name, value, self.allowed(),
-                                 f'parameter {self.name!r} = {value!r} has the wrong type '
-                                 f'{type(value).__name__}: must be a number '
+                                 f'parameter {self.name!r} = {format_value(value)} has the '
+                                 f'wrong type {type(value).__name__}: must be a number '
                                  f'{self.allowed()}')
-        value = float(value)
+        try:
+            number = float(value)
+        except OverflowError:
+            # an int beyond the float range: far outside every range of the schema
+            raise ParameterError(self.name, value, self.allowed(),
+                                 f'parameter {self.name!r} = {format_value(value)} is out of '
+                                 f'range: must be {self.allowed()}') from None
+        value = number
         if not math.isfinite(value):
             raise ParameterError(self.name, value, self.allowed(),
                                  f'parameter {self.name!r} = {value!r} is not finite: must be '

@@ -10,7 +10,13 @@ Examples::
 The simulated window starts at t = 0 from rest, with 0 V at the start of a period, and ends
 at ``--duration`` or, when only ``--cycles N`` is given, at N / f. ``--cycles`` is also the
 drive's burst length (N periods, then 0 V). A bad argument exits with status 2 and a message
-naming it and its allowed range.
+naming it and its allowed range, before anything is simulated.
+
+A ``--params-file`` sets up the model as ``sim_node`` does from the same file: the model
+parameters, and the node keys that shape the model (:data:`NODE_MODEL_OPTIONS`:
+``dc_slew_rate``, ``max_frequency``, ``integrator.max_step``, ``integrator.torque_step`` and
+``load_torque``, which ``--load-torque`` overrides). The drive is the command line's; the
+other node keys (publishing, vibrometer, time mode, start-up drive) do not change the motion.
 """
 
 import argparse
@@ -25,9 +31,10 @@ import numpy as np
 
 from piezo_motor_ros import experiments
 from piezo_motor_ros.drive import DriveCommand, DriveError
-from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, INTEGRATORS, MAX_LOAD_TORQUE
+from piezo_motor_ros.model import INTEGRATORS, MAX_LOAD_TORQUE, MotorModel
+from piezo_motor_ros.node_params import NODE_PARAMETERS
 from piezo_motor_ros.params import (default_params, load_params, PARAMETER_SPECS,
-                                    ParameterError)
+                                    ParameterError, read_ros_parameters)
 
 #: Evenly spaced samples written by ``--output``; every period start is added to them when
 #: there are no more period starts than this, so a file has at most twice as many rows.
@@ -35,6 +42,19 @@ MAX_OUTPUT_ROWS = 20001
 #: Node whose section of a ``--params-file`` applies on top of ``/**``: ``simulate`` runs
 #: the model that ``sim_node`` would run from the same file.
 SIM_NODE_NAME = 'sim_node'
+
+
+#: Node keys of a ``--params-file`` that shape the model ``sim_node`` builds: file key ->
+#: :class:`MotorModel` keyword (None for the load). They are checked with sim_node's own
+#: schema (:data:`node_params.NODE_PARAMETERS`), so a file that sim_node refuses is refused
+#: here too.
+NODE_MODEL_OPTIONS = {
+    'max_frequency': 'max_frequency',
+    'dc_slew_rate': 'slew_rate',
+    'integrator.max_step': 'max_step',
+    'integrator.torque_step': 'torque_step',
+    'load_torque': None,
+}
 
 
 class UsageError(Exception):
@@ -64,10 +84,13 @@ def build_parser():
     p.add_argument('--cycles', type=int, default=None,
                    help='burst length in periods (then 0 V); alone it also sets the duration')
     p.add_argument('--duration', type=float, default=None, help='simulated time [s]')
-    p.add_argument('--load-torque', type=float, default=0.0,
-                   help='load on the rotor [N·m], positive opposes forward motion')
+    p.add_argument('--load-torque', type=float, default=None,
+                   help='load on the rotor [N·m], positive opposes forward motion (default: '
+                        "the --params-file's load_torque, else 0)")
     p.add_argument('--params-file', default=None,
-                   help='ROS params YAML with the model parameters (default config/motor.yaml)')
+                   help='ROS params YAML with the model parameters and the sim node keys that '
+                        'shape the model: ' + ', '.join(NODE_MODEL_OPTIONS)
+                        + ' (default config/motor.yaml)')
     p.add_argument('--param', action='append', default=[], metavar='NAME=VALUE',
                    help='override one model parameter (repeatable); names: '
                         + ', '.join(PARAMETER_SPECS))
@@ -98,6 +121,35 @@ def _params(args):
             except ValueError:
                 raise UsageError(f'--param {name}={text!r}: not a number') from None
     return params.replace(**changes) if changes else params
+
+
+def _node_options(args):
+    """
+    Read the node keys of ``--params-file`` that shape the model, checked as sim_node does.
+
+    Returns
+    -------
+    tuple
+        (:class:`MotorModel` keyword arguments, load torque [N·m] or None); empty and None
+        without a file. The shipped defaults are the model's own, so no file means no change.
+
+    """
+    if not args.params_file:
+        return {}, None
+    flat = read_ros_parameters(args.params_file, SIM_NODE_NAME)
+    options, load = {}, None
+    for key, keyword in NODE_MODEL_OPTIONS.items():
+        if key not in flat:
+            continue
+        try:
+            value = NODE_PARAMETERS[key].check(flat[key])
+        except ParameterError as exc:
+            raise UsageError(f'--params-file {args.params_file}: {exc}') from None
+        if keyword is None:
+            load = value
+        else:
+            options[keyword] = value
+    return options, load
 
 
 def _window(args, command):
@@ -231,19 +283,28 @@ def main(argv=None):
     args = parser.parse_args(argv)
     try:
         params = _params(args)
-        command = DriveCommand(args.amplitude, args.frequency, args.duty, args.direction,
-                               args.cycles or 0)
-        command = command.validate(params.max_voltage, DEFAULT_MAX_FREQUENCY)
+        options, load = _node_options(args)
+        if args.load_torque is not None:
+            load = args.load_torque
+            if not (math.isfinite(load) and abs(load) <= MAX_LOAD_TORQUE):
+                raise UsageError(f'--load-torque = {load!r}: must be >= '
+                                 f'{-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m')
+        load = 0.0 if load is None else load
+        # the model experiments.run builds, built here first: everything it refuses (the
+        # fast integrator refuses some valid parameters, e.g. sigma1 = 100) is refused with
+        # exit 2 before the run, not as a traceback out of it
+        model = MotorModel(params, integrator=args.integrator, **options)
+        model.load_torque = load
+        command = model.command(DriveCommand(args.amplitude, args.frequency, args.duty,
+                                             args.direction, args.cycles or 0))
         duration = _window(args, command)
-        if not (math.isfinite(args.load_torque) and abs(args.load_torque) <= MAX_LOAD_TORQUE):
-            raise UsageError(f'--load-torque = {args.load_torque!r}: must be >= '
-                             f'{-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m')
         if args.output:
             _check_writable(args.output)
     except (UsageError, ParameterError, DriveError, OSError) as exc:
         parser.exit(2, f'simulate: error: {exc}\n')
     run = experiments.run(command, duration, _sample_times(duration, command), params,
-                          args.integrator, args.load_torque, progress=_Progress(sys.stderr))
+                          args.integrator, load, progress=_Progress(sys.stderr),
+                          model_options=options)
     summary = summarize(run)
     if args.output:
         try:

@@ -306,6 +306,31 @@ def test_bad_commands_raise_naming_field_value_and_range(field, value):
     assert (drive.active, drive.pending, drive.mode) == before
 
 
+@pytest.mark.parametrize('field', ['amplitude', 'frequency', 'duty', 'direction', 'cycles'])
+@pytest.mark.parametrize('sign', [1, -1])
+def test_an_int_beyond_the_float_range_is_out_of_range(field, sign):
+    # e.g. simulate --cycles 1000...0: float() of it raises OverflowError
+    value = sign * 10 ** 400
+    fields = {'amplitude': A, 'frequency': F, 'duty': 0.0, 'direction': 1, 'cycles': 0}
+    fields[field] = value
+    with pytest.raises(DriveError) as info:
+        DriveCommand(**fields).validate(640.0, 20000.0)
+    error = info.value
+    assert (error.field, error.value) == (field, value)
+    shown = f'{"-" if sign < 0 else ""}1.000000e+400 (an int too large for a float)'
+    assert str(error) == f'drive {field!r} = {shown} is out of range: must be {error.allowed}'
+
+
+@pytest.mark.parametrize('setting', ['slew_rate', 'max_voltage', 'max_frequency'])
+def test_a_drive_setting_beyond_the_float_range_is_named(setting):
+    with pytest.raises(DriveError, match=rf"'{setting}' = 1\.000000e\+400 .* out of range"):
+        Drive(**{setting: 10 ** 400})
+    drive = Drive()
+    with pytest.raises(DriveError) as info:
+        setattr(drive, setting, 10 ** 400)
+    assert info.value.field == setting
+
+
 def test_validate_normalises():
     cmd = DriveCommand(480, 100, 0, -1.0, 3.0).validate(640.0, 20000.0)
     assert cmd == DriveCommand(480.0, 100.0, 0.0, -1, 3)

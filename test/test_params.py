@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 from piezo_motor_ros.params import (
-    default_params, default_params_file, derived_quantities, load_params, MODEL_KEYS,
-    MotorParams, PARAMETER_SPECS, ParameterError, read_ros_parameters)
+    default_params, default_params_file, derived_quantities, format_value, load_params,
+    MODEL_KEYS, MotorParams, PARAMETER_SPECS, ParameterError, read_ros_parameters)
 import pytest
 import yaml
 
@@ -101,6 +101,40 @@ def test_bad_values_are_rejected(name, value, words):
     assert info.value.name == name
     assert repr(name) in str(info.value) and words in str(info.value)
     assert info.value.allowed in str(info.value)
+
+
+@pytest.mark.parametrize('name, value, shown', [
+    ('sigma0', 10 ** 400, '1.000000e+400 (an int too large for a float)'),
+    ('delta', -10 ** 400, '-1.000000e+400 (an int too large for a float)'),
+    ('k_theta', 10 ** 400 - 1, '9.999999e+399 (an int too large for a float)'),
+    # beyond 4300 digits repr() of an int raises: the message must not call it
+    ('i_rotor', 7 * 10 ** 5000, '7.000000e+5000 (an int too large for a float)'),
+], ids=['1e400', '-1e400', '1e400-1', '7e5000'])
+def test_an_int_beyond_the_float_range_is_out_of_range(name, value, shown):
+    with pytest.raises(ParameterError) as info:
+        MotorParams(**{name: value})
+    error = info.value
+    assert (error.name, error.value, error.allowed) == (name, value,
+                                                        PARAMETER_SPECS[name].allowed())
+    assert str(error) == (f'parameter {name!r} = {shown} is out of range: must be '
+                          f'{error.allowed}')
+
+
+def test_format_value_shows_huge_ints_in_scientific_notation_and_the_rest_as_repr():
+    assert format_value(2 ** 1024) == '1.797693e+308 (an int too large for a float)'
+    assert format_value(12345678 * 10 ** 400) == '1.234567e+407 (an int too large for a float)'
+    for value in (10 ** 308, 1.5, 'a', None, True, np.int64(3)):
+        assert format_value(value) == repr(value)
+    # the wrong-type message of a bool parameter shows a huge int alike
+    with pytest.raises(ParameterError, match=r'= 1\.000000e\+5000 .* has the wrong type int'):
+        MotorParams(sigma1_velocity_dependent=10 ** 5000)
+
+
+def test_load_params_with_a_huge_int_names_it(tmp_path):
+    path = tmp_path / 'params.yaml'
+    path.write_text(CONFIG.read_text().replace('sigma0: 260.0', 'sigma0: 1' + '0' * 400))
+    with pytest.raises(ParameterError, match=r"'sigma0' = 1\.000000e\+400 .* out of range"):
+        load_params(path)
 
 
 def test_inclusive_bounds_and_int_coercion():

@@ -11,11 +11,17 @@ import numpy as np
 from numpy.testing import assert_allclose
 from piezo_motor_ros import experiments, paper
 from piezo_motor_ros.drive import DriveCommand
-from piezo_motor_ros.simulate import _sample_times, main, MAX_OUTPUT_ROWS
+from piezo_motor_ros.params import MotorParams
+from piezo_motor_ros.simulate import _sample_times, main, MAX_OUTPUT_ROWS, NODE_MODEL_OPTIONS
 import pytest
 
 JSON_KEYS = {'final_angle_rad', 'final_angle_deg', 'mean_velocity_rad_s', 'stator_peak_rad',
              'regime', 'sim_time_s', 'wall_time_s', 'real_time_factor'}
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'motor.yaml'
+#: An int too large for a float (``float()`` of it raises OverflowError).
+HUGE = '1' + '0' * 400
+CSV_COLUMNS = ['t_s', 'voltage_V', 'stator_angle_rad', 'rotor_angle_rad',
+               'rotor_velocity_rad_s', 'friction_torque_Nm']
 
 
 def run_json(capsys, *argv):
@@ -63,20 +69,75 @@ def test_param_override_and_reference_integrator(capsys):
     assert_allclose(fast['final_angle_rad'], ref['final_angle_rad'], rtol=0.005)
 
 
+def read_csv(path):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    assert rows[0] == CSV_COLUMNS
+    return np.array([[float(v) for v in r] for r in rows[1:]])
+
+
 def test_csv_output(tmp_path, capsys):
     path = tmp_path / 'run.csv'
     assert main(['--amplitude', '480', '--frequency', '500', '--cycles', '3', '--output',
                  str(path)]) == 0
-    with open(path) as f:
-        rows = list(csv.reader(f))
-    assert rows[0] == ['t_s', 'voltage_V', 'stator_angle_rad', 'rotor_angle_rad',
-                       'rotor_velocity_rad_s', 'friction_torque_Nm']
-    data = [[float(v) for v in r] for r in rows[1:]]
-    assert 1000 < len(data) <= 20001 + 4
-    assert data[0][0] == 0.0 and data[-1][0] == pytest.approx(0.006)
-    assert all(b[0] > a[0] for a, b in zip(data, data[1:]))
-    assert max(r[1] for r in data) == pytest.approx(480.0, rel=1e-3)
     assert 'written to' in capsys.readouterr().out
+    data = read_csv(path)
+    t, voltage, stator, rotor, velocity, friction = data.T
+    assert 1000 < len(data) <= 20001 + 4
+    assert t[0] == 0.0 and t[-1] == pytest.approx(0.006)
+    assert np.all(np.diff(t) > 0)
+    assert voltage.max() == pytest.approx(480.0, rel=1e-3)
+    # every column is the library's run of the same drive at the same samples (12 digits)
+    command = DriveCommand(480.0, 500.0, 0.0, 1, 3)
+    lib = experiments.run(command, 0.006, _sample_times(0.006, command))
+    assert_allclose(t, lib.t, rtol=1e-11)
+    for column, name in zip(data.T[1:], ('voltage', 'theta_stator', 'theta_rotor',
+                                         'omega_rotor', 'friction_torque')):
+        assert_allclose(column, getattr(lib, name), rtol=1e-10, atol=0, err_msg=name)
+    # and physics that does not need the library: at each voltage peak (the end of a 2 ms
+    # rise, slow against the 17 us stator period) the stator sits at its quasi-static twist
+    peaks = voltage > 479.9
+    assert np.count_nonzero(peaks) >= 3
+    assert_allclose(stator[peaks], 3.72e-4 * voltage[peaks] / 342.7, rtol=1e-3)
+    # in gross slip (relative velocity 25x the Stribeck velocity) the friction on the rotor
+    # opposes the sliding, at the Coulomb level T_c = 2.2e-4 N·m
+    relative = velocity - np.gradient(stator, t)
+    slip = np.abs(relative) > 5.0
+    assert np.count_nonzero(slip) > 1000
+    assert np.all(friction[slip] * relative[slip] < 0)
+    assert_allclose(np.median(np.abs(friction[slip])), 2.2e-4, rtol=0.01)
+    # the rotor angle integrates the rotor velocity (trapezoid over the samples)
+    travelled = np.sum(0.5 * (velocity[1:] + velocity[:-1]) * np.diff(t))
+    assert_allclose(travelled, rotor[-1] - rotor[0], rtol=0.01)
+
+
+def test_json_mean_velocity_and_real_time_factor_are_what_they_say(tmp_path, capsys):
+    path = tmp_path / 'run.csv'
+    out = run_json(capsys, '--amplitude', '480', '--frequency', '100', '--duration', '0.05',
+                   '--output', str(path))
+    t, _, _, rotor, _, _ = read_csv(path).T
+    assert out['final_angle_rad'] == pytest.approx(rotor[-1], rel=1e-11)
+    # mean velocity over the last half of the window: angle difference over its duration
+    half = t >= 0.5 * out['sim_time_s']
+    expected = (rotor[half][-1] - rotor[half][0]) / (t[half][-1] - t[half][0])
+    assert expected > 0.01
+    assert out['mean_velocity_rad_s'] == pytest.approx(expected, rel=1e-9)
+    assert out['real_time_factor'] == pytest.approx(out['sim_time_s'] / out['wall_time_s'],
+                                                    rel=1e-12)
+
+
+@pytest.mark.parametrize('text, value', [('true', True), ('TRUE', True), ('1', True),
+                                         ('false', False), ('0', False)])
+def test_boolean_param_override(text, value, capsys):
+    # at 2 kHz the velocity-dependent sigma1 changes the 4-cycle advance by 11 %
+    args = ('--amplitude', '480', '--frequency', '2000', '--cycles', '4')
+    out = run_json(capsys, *args, '--param', f'sigma1_velocity_dependent={text}')
+    default = run_json(capsys, *args)
+    command = DriveCommand(480.0, 2000.0, 0.0, 1, 4)
+    lib = experiments.run(command, 0.002, _sample_times(0.002, command),
+                          MotorParams(sigma1_velocity_dependent=value))
+    assert out['final_angle_rad'] == lib.final_angle
+    assert (out['final_angle_rad'] != default['final_angle_rad']) == value
 
 
 @pytest.mark.parametrize('argv, names', [
@@ -103,6 +164,12 @@ def test_csv_output(tmp_path, capsys):
      ['--cycles', '--frequency']),
     (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--output',
       '/nonexistent/dir/run.csv'], ['--output', '/nonexistent/dir/run.csv', 'cannot write']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', HUGE],
+     ["'cycles'", '1.000000e+400', '<= 2147483647']),
+    (['--amplitude', '480', '--frequency', '100', '--duration', '0.01', '--direction', HUGE],
+     ["'direction'", '1.000000e+400', '+1 or -1']),
+    (['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--param',
+      f'sigma0={HUGE}'], ["'sigma0'", 'inf', '<= 1e+08']),
 ])
 def test_bad_arguments_exit_2_naming_them(argv, names, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -111,6 +178,19 @@ def test_bad_arguments_exit_2_naming_them(argv, names, capsys):
     err = capsys.readouterr().err
     for name in names:
         assert name in err, err
+
+
+@pytest.mark.parametrize('param', ['sigma1=100', 'i_rotor=1e-12', 'viscous=1e3'])
+def test_params_the_fast_integrator_refuses_exit_2_before_the_run(param, capsys):
+    # valid model parameters, but a damper time below what the fast core steps
+    with pytest.raises(SystemExit) as exc:
+        main(['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--param', param])
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    assert captured.err.startswith('simulate: error: parameters i_stator, i_rotor, sigma1, '
+                                   'viscous = ')
+    assert 'damper time' in captured.err and 'reference integrator' in captured.err
+    assert '%' not in captured.err and captured.out == ''
 
 
 def test_unwritable_output_fails_before_the_run(tmp_path, capsys):
@@ -140,6 +220,81 @@ def test_params_file_node_section_applies_as_for_sim_node(tmp_path, capsys):
     default = run_json(capsys, *args)
     assert from_file['final_angle_rad'] == from_flag['final_angle_rad']
     assert from_file['final_angle_rad'] != default['final_angle_rad']
+
+
+def params_file(tmp_path, **changes):
+    """Write config/motor.yaml with some keys of its /** section changed."""
+    text = CONFIG.read_text()
+    for key, value in changes.items():
+        lines = [line for line in text.splitlines() if line.split(':')[0].strip() == key]
+        assert len(lines) == 1, key
+        indent = lines[0][:len(lines[0]) - len(lines[0].lstrip())]
+        text = text.replace(lines[0], f'{indent}{key}: {value}')
+    path = tmp_path / 'params.yaml'
+    path.write_text(text)
+    return str(path)
+
+
+def test_params_file_node_keys_shape_the_model_as_in_sim_node(tmp_path, capsys):
+    # a DC move to 480 V at the file's 100 V/s reaches 5 V in 50 ms, not 480 V (1e4 V/s)
+    dc = ('--amplitude', '480', '--frequency', '0', '--duration', '0.05')
+    slow = run_json(capsys, *dc, '--params-file', params_file(tmp_path, dc_slew_rate=100.0))
+    assert_allclose(slow['stator_peak_rad'], 3.72e-4 * 5.0 / 342.7, rtol=1e-3)
+    assert run_json(capsys, *dc)['stator_peak_rad'] > 50 * slow['stator_peak_rad']
+    # the file's frequency limit: sim_node would refuse a 1 kHz drive with max_frequency 50
+    with pytest.raises(SystemExit) as exc:
+        main(['--amplitude', '480', '--frequency', '1000', '--cycles', '1', '--params-file',
+              params_file(tmp_path, max_frequency=50.0)])
+    assert exc.value.code == 2
+    assert "'frequency' = 1000.0" in capsys.readouterr().err
+    # the start-up load, which --load-torque overrides; and the integrator's step bounds
+    burst = ('--amplitude', '480', '--frequency', '200', '--cycles', '2')
+    path = params_file(tmp_path, load_torque=5e-5, max_step=1.0e-6, torque_step=1.0)
+    from_file = run_json(capsys, *burst, '--params-file', path)
+    command = DriveCommand(480.0, 200.0, 0.0, 1, 2)
+    lib = experiments.run(command, 0.01, _sample_times(0.01, command), load_torque=5e-5,
+                          model_options={'max_step': 1e-6, 'torque_step': 1.0})
+    assert from_file['final_angle_rad'] == lib.final_angle
+    assert from_file['steps'] == lib.stats['steps']
+    overridden = run_json(capsys, *burst, '--params-file', path, '--load-torque', '0')
+    lib = experiments.run(command, 0.01, _sample_times(0.01, command),
+                          model_options={'max_step': 1e-6, 'torque_step': 1.0})
+    assert overridden['final_angle_rad'] == lib.final_angle > from_file['final_angle_rad']
+
+
+@pytest.mark.parametrize('key, value, words', [
+    ('dc_slew_rate', '0.0', ["'dc_slew_rate' = 0.0", '> 0 and <= 1e+09 V/s']),
+    ('max_frequency', HUGE, ["'max_frequency' = 1.000000e+400", '<= 100000 Hz']),
+    ('max_step', 'true', ["'integrator.max_step' = True", 'wrong type bool']),
+    ('torque_step', '"1e-4"', ["'integrator.torque_step' = '1e-4'", 'wrong type str']),
+    ('load_torque', '2.0', ["'load_torque' = 2.0", '>= -1 and <= 1 N·m']),
+    ('sigma0', HUGE, ["'sigma0' = 1.000000e+400", 'out of range', '<= 1e+08 N·m/rad']),
+])
+def test_params_file_bad_values_exit_2_naming_them(key, value, words, tmp_path, capsys):
+    path = params_file(tmp_path, **{key: value})
+    with pytest.raises(SystemExit) as exc:
+        main(['--amplitude', '480', '--frequency', '100', '--cycles', '1', '--params-file',
+              path])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith('simulate: error: ') and 'Traceback' not in err
+    for word in words:
+        assert word in err, err
+
+
+def test_node_model_options_default_to_the_model_s_own_values():
+    # the node's default is the model's own, so a file without the key changes nothing
+    from piezo_motor_ros.model import MotorModel
+    from piezo_motor_ros.node_params import NODE_PARAMETERS
+    model = MotorModel()
+    for key, keyword in NODE_MODEL_OPTIONS.items():
+        node = NODE_PARAMETERS[key]
+        attribute = {'slew_rate': 'drive.slew_rate', 'max_frequency': 'drive.max_frequency',
+                     None: 'load_torque'}.get(keyword, keyword)
+        current = model
+        for part in attribute.split('.'):
+            current = getattr(current, part)
+        assert current == node.default, key
 
 
 def test_sample_times_of_a_very_long_run_skip_the_period_starts():
