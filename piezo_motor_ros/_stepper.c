@@ -30,12 +30,13 @@
 #define TINY_STEP 1e-12
 /*
  * Newton is accepted when its last correction is below this many tolerances (the tolerance is
- * 1e-9 of the torques at stake, so 1e-4 of them): convergence is quadratic, so what is left
- * after applying the correction is ~1e-8 of the torque, far below anything that moves an angle
- * (measured: 1e3 instead changes no validation figure and costs 0.4-0.5 more iterations per
- * step).
+ * 1e-9 of the torques at stake, so 1e-3 of them): convergence is quadratic, so what is left
+ * after applying the correction is ~1e-6 of the torque, far below anything that moves an angle.
+ * Measured on the five benchmark cases and Fig. 10's duty 2 %/98 %: against 1e5 (1e-8 left),
+ * every error is the same to within 0.0003 points and a step takes 0.02 (4 kHz) to 0.23 (1 kHz)
+ * fewer iterations, 2-5 % less time; 1e3 costs 0.4-0.5 more iterations than 1e5.
  */
-#define NEWTON_ACCEPT 1e5
+#define NEWTON_ACCEPT 1e6
 #define NCONTROL 8
 
 typedef struct {
@@ -605,15 +606,16 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             double dzs = 0.0, ab = 0.0, vb = 0.0;
             int crossed = 0;
             for (int tries = 0;; tries++) {
+                /* the floor first: at high preload nearly every step is at it */
                 const Prop *pp;
-                if (h == m.pmax.h) {
+                if (h == m.floor.h) {
+                    pp = &m.floor;
+                } else if (h == m.pmax.h) {
                     pp = &m.pmax;
-                } else if (h == m.stick.h) {
-                    pp = &m.stick;
                 } else if (h == m.ring.h) {
                     pp = &m.ring;
-                } else if (h == m.floor.h) {
-                    pp = &m.floor;
+                } else if (h == m.stick.h) {
+                    pp = &m.stick;
                 } else {
                     if (h != pcur.h) {
                         prop_make(&pcur, h, &m);
@@ -768,15 +770,13 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
                 double base = hits_end && h < h_next ? h_next : h;
                 double hn = base * f;
-                if (!deep && hn > m.h_ring) {
-                    /*
-                     * Anywhere else stator and rotor ring (stuck together on k_theta, or in
-                     * partial slip) with a friction torque that swings within the step; held
-                     * constant over h_max it misplaces the micro-slips that decide the tiny
-                     * net step of a near-symmetric drive (Fig. 10's duty 2 %: the wrong sign).
-                     */
-                    hn = m.h_ring;
-                }
+                /*
+                 * Anywhere else stator and rotor ring (stuck together on k_theta, or in partial
+                 * slip) with a friction torque that swings within the step; held constant over
+                 * h_max it misplaces the micro-slips that decide the tiny net step of a
+                 * near-symmetric drive (Fig. 10's duty 2 %: the wrong sign). So h_ring caps it.
+                 */
+                double hcap = deep ? m.h_max : m.h_ring;
                 if (fabs(o.z) > 0.5 * m.gmin && vb * ab < 0.0) {
                     /*
                      * land on a coming reversal; one closer than h_bristle is stepped over
@@ -789,7 +789,7 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                         hn = cap;
                     }
                 }
-                h_next = hn < m.h_min ? m.h_min : (hn > m.h_max ? m.h_max : hn);
+                h_next = hn < m.h_min ? m.h_min : (hn > hcap ? hcap : hn);
             }
             t = hits_end ? tend : t + h;
             record_samples(out, st, ns, &j, t, t >= t1 ? v1 : v0 + dv * (t - t0), y, mf);

@@ -12,7 +12,8 @@ of drive segments (thousands of steps), never once per step. The scheme:
   ``M = sigma0 (z0 + z1) / 2 + sigma1 (z1 - z0) / h + B x / h`` is solved implicitly: x is
   affine in M, which leaves one monotone scalar equation (Newton inside a bisection bracket,
   split at the kink x = 0, started from the torque extrapolated from the last three steps, and
-  stopped once the error left is below 1e-9 of the torque);
+  stopped once the error left is about 1e-6 of the torque: a last correction below 1e-3 of
+  it, or below 1e-9 where the curvature of the equation is known exactly);
 * where the bristle moves inside a step, a second pass replaces the trapezoidal time average
   of z by Simpson's rule, with the bristle at mid-step taken from the cubic Hermite path of
   the relative displacement; this corrects the mean torque and its first moment, which shifts
