@@ -97,6 +97,17 @@ def test_final_angle_of_duty_98_percent_within_half_a_percent():
     assert_allclose(got[-1], ref[-1], rtol=RTOL)
 
 
+@pytest.mark.parametrize('amplitude, frequency, cycles', [(480.0, 1000.0, 3), (480.0, 100.0, 2)])
+@pytest.mark.parametrize('viscous', [1e-6, 1e-5])
+def test_viscous_friction_matches_reference(amplitude, frequency, cycles, viscous):
+    # Table 2 has B = 0, so only these cases check the core's B x / h term (and its stepping
+    # without the exact deep-slip steps, which need B = 0); without the term the 1 kHz case
+    # at B = 1e-5 N·m·s/rad is 46 % off
+    params = MotorParams(viscous=viscous)
+    ref, got, _ = final_angles(params, sawtooth(amplitude, frequency, cycles))
+    assert_allclose(got, ref, rtol=RTOL)
+
+
 @pytest.mark.parametrize('amplitude, frequency, cycles', [
     (480.0, 1000.0, 5),
     (640.0, 10000.0, 100),
