@@ -473,7 +473,11 @@ def test_settled_hold_corrects_a_disturbance(table):
     cmd = controller.update(t, x)
     assert controller.state == ctl.SETTLING
     assert cmd.frequency == 0.0
-    assert cmd.amplitude == pytest.approx(level - 5e-6 / controller.estimator.dc_gain, rel=1e-9)
+    # (the error includes the settled residue, ~1e-11 rad, which moves with the integrator's
+    # rounding: 5e-6 rad alone is not the error to within rel 1e-9)
+    error = controller.target - x
+    assert error == pytest.approx(-5e-6, abs=1e-10)
+    assert cmd.amplitude == pytest.approx(level + error / controller.estimator.dc_gain, rel=1e-9)
 
 
 # ------------------------------------------------------------------------------ review fixes
