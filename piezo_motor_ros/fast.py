@@ -177,6 +177,16 @@ def _positive(name, value, unit):
     return float(value)
 
 
+def _step_between(name, value, default, min_step, max_step):
+    if value is None:
+        value = min(max(default, min_step), max_step)
+    value = _positive(name, value, ' s')
+    if not min_step <= value <= max_step:
+        raise ValueError(f'step control {name} = {value!r} s is invalid: must be >= min_step = '
+                         f'{min_step!r} s and <= max_step = {max_step!r} s')
+    return value
+
+
 def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
                   stick_step=DEFAULT_STICK_STEP, eta=DEFAULT_ETA, bristle_step=None,
                   torque_step=DEFAULT_TORQUE_STEP, ring_step=None):
@@ -218,19 +228,9 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
     if not SHORTEST_STEP <= min_step <= max_step:
         raise ValueError(f'step control min_step = {min_step!r} s is invalid: must be >= '
                          f'{SHORTEST_STEP:g} s and <= max_step = {max_step!r} s')
-    if bristle_step is None:
-        # the default follows the other bounds (a max_step below it caps it)
-        bristle_step = min(max(floor, min_step), max_step)
-    bristle_step = _positive('bristle_step', bristle_step, ' s')
-    if not min_step <= bristle_step <= max_step:
-        raise ValueError(f'step control bristle_step = {bristle_step!r} s is invalid: must be '
-                         f'>= min_step = {min_step!r} s and <= max_step = {max_step!r} s')
-    if ring_step is None:
-        ring_step = min(max(DEFAULT_RING_STEP, min_step), max_step)
-    ring_step = _positive('ring_step', ring_step, ' s')
-    if not min_step <= ring_step <= max_step:
-        raise ValueError(f'step control ring_step = {ring_step!r} s is invalid: must be '
-                         f'>= min_step = {min_step!r} s and <= max_step = {max_step!r} s')
+    # the defaults follow the other bounds (a max_step below them caps them)
+    bristle_step = _step_between('bristle_step', bristle_step, floor, min_step, max_step)
+    ring_step = _step_between('ring_step', ring_step, DEFAULT_RING_STEP, min_step, max_step)
     return {'max_step': max_step, 'min_step': min_step, 'stick_step': stick_step, 'eta': eta,
             'bristle_step': bristle_step, 'torque_step': torque_step, 'ring_step': ring_step}
 

@@ -15,7 +15,8 @@ from piezo_motor_ros import fast, reference, regime
 from piezo_motor_ros.drive import Drive
 from piezo_motor_ros.integration import (COL_FRICTION, COL_OMEGA_P, COL_OMEGA_S, COL_THETA_P,
                                          COL_THETA_S, COL_VOLTAGE, COL_Z, IntegrationResult)
-from piezo_motor_ros.params import default_params, format_value, MotorParams, ParameterError
+from piezo_motor_ros.params import (as_float, default_params, format_value, MotorParams,
+                                    ParameterError)
 
 INTEGRATORS = ('fast', 'reference')
 
@@ -61,13 +62,10 @@ def _real(name, value, allowed):
                              f'parameter {name!r} = {value!r} has the wrong type '
                              f'{type(value).__name__}: must be a number {allowed}')
     try:
-        return float(value)
-    except OverflowError:
-        # an int beyond the float range: far outside every range of these settings
-        raise ParameterError(name, value, allowed,
-                             f'parameter {name!r} = {format_value(value)} is out of range: '
-                             f'must be {allowed}') from None
-    except (TypeError, ValueError):
+        return as_float(name, value, allowed)
+    except (TypeError, ValueError) as error:
+        if isinstance(error, ParameterError):
+            raise
         # float() takes what it can read as a number (numpy scalars, '1e-5'), as it did
         raise ParameterError(name, value, allowed,
                              f'parameter {name!r} = {format_value(value)} is not a number: '

@@ -14,7 +14,7 @@ import math
 from piezo_motor_ros import fast
 from piezo_motor_ros.drive import MAX_CYCLES, MIN_FREQUENCY
 from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MAX_LOAD_TORQUE
-from piezo_motor_ros.params import format_value, ParameterError
+from piezo_motor_ros.params import as_float, ParameterError
 from piezo_motor_ros.vibrometer import DEFAULT_OVERSAMPLING
 
 _INT32_MAX = 2 ** 31 - 1
@@ -105,13 +105,7 @@ class NodeParameter:
             raise ParameterError(self.name, value, self.allowed(),
                                  f'parameter {self.name!r} = {value!r} has the wrong type '
                                  f'{type(value).__name__}: must be {self.allowed()}')
-        try:
-            value = wanted(value)
-        except OverflowError:
-            # an int beyond the float range is beyond every float parameter's range
-            raise ParameterError(self.name, value, self.allowed(),
-                                 f'parameter {self.name!r} = {format_value(value)} is out of '
-                                 f'range: must be {self.allowed()}') from None
+        value = as_float(self.name, value, self.allowed()) if wanted is float else value
         low_ok = value > self.minimum if self.min_exclusive else value >= self.minimum
         if not (math.isfinite(value) and low_ok and value <= self.maximum):
             raise ParameterError(self.name, value, self.allowed())

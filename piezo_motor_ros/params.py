@@ -80,6 +80,41 @@ def format_value(value):
     return repr(value)
 
 
+def as_float(name, value, allowed):
+    """
+    Convert a number to float, naming it when it is an int beyond the float range.
+
+    Such an int (``10**400``) is outside every range of a float setting, and ``float()``
+    raises a bare OverflowError for it.
+
+    Parameters
+    ----------
+    name : str
+        The setting, for the message.
+    value : numbers.Real
+        The number.
+    allowed : str
+        Its allowed range, for the message.
+
+    Returns
+    -------
+    float
+        ``float(value)``.
+
+    Raises
+    ------
+    ParameterError
+        For an int beyond the float range (other errors of ``float()`` pass through).
+
+    """
+    try:
+        return float(value)
+    except OverflowError:
+        raise ParameterError(name, value, allowed,
+                             f'parameter {name!r} = {format_value(value)} is out of range: '
+                             f'must be {allowed}') from None
+
+
 @dataclasses.dataclass(frozen=True)
 class ParamSpec:
     """
@@ -178,14 +213,7 @@ class ParamSpec:
                                  f'parameter {self.name!r} = {format_value(value)} has the '
                                  f'wrong type {type(value).__name__}: must be a number '
                                  f'{self.allowed()}')
-        try:
-            number = float(value)
-        except OverflowError:
-            # an int beyond the float range: far outside every range of the schema
-            raise ParameterError(self.name, value, self.allowed(),
-                                 f'parameter {self.name!r} = {format_value(value)} is out of '
-                                 f'range: must be {self.allowed()}') from None
-        value = number
+        value = as_float(self.name, value, self.allowed())
         if not math.isfinite(value):
             raise ParameterError(self.name, value, self.allowed(),
                                  f'parameter {self.name!r} = {value!r} is not finite: must be '
