@@ -743,6 +743,12 @@ class SimNode(Node):
                     model_changes[name] = PARAMETER_SPECS[name].check(value)
                 elif name in NODE_PARAMETERS:
                     node_changes[name] = NODE_PARAMETERS[name].check(p.value)
+                elif p.type_ != self.get_parameter(name).type_:
+                    # rclpy's own (use_sim_time) keeps its type; rclpy would refuse this after
+                    # the pre-set hook, uncounted: refuse it here, where rejections are counted
+                    declared = self.get_parameter(name).type_.name
+                    return (f'parameter {name!r} = {p.value!r} has the wrong type '
+                            f'{p.type_.name}: must be {declared}'), None, None
             except ParameterError as error:
                 return str(error), None, None
         params = None

@@ -734,6 +734,18 @@ def test_start_up_parameters_no_node_declares_are_named_as_ignored(graph):
             == 'drive.amplitud, k_thetaa, publish_rat')
 
 
+def test_a_use_sim_time_of_the_wrong_type_is_counted_as_rejected(graph):
+    # rclpy's own parameter: rclpy refuses a wrong type after the node's hooks, which used to
+    # leave the rejection uncounted and unlogged
+    node = _sim_node(graph, **LIGHT_VIB)
+    result, = node.set_parameters([Parameter('use_sim_time', Parameter.Type.STRING, 'yes')])
+    assert not result.successful
+    assert node.counts['parameters_rejected'] == 1
+    assert node.get_parameter('use_sim_time').value is False
+    result, = node.set_parameters([Parameter('use_sim_time', Parameter.Type.BOOL, True)])
+    assert result.successful and node.counts['parameters_rejected'] == 1
+
+
 # ------------------------------------------------------------------ graph
 def test_two_nodes_in_two_namespaces_stay_independent(graph):
     probe = _probe(graph)
