@@ -189,6 +189,22 @@ def _reliable(depth):
                       durability=DurabilityPolicy.VOLATILE)
 
 
+def _is_float_parameter(name):
+    if name in PARAMETER_SPECS:
+        return PARAMETER_SPECS[name].type is float
+    return name in NODE_PARAMETERS and isinstance(NODE_PARAMETERS[name].default, float)
+
+
+def _as_double(parameter):
+    """Return the parameter with an int value as a double (one beyond float range unchanged)."""
+    if parameter.type_ != Parameter.Type.INTEGER:
+        return parameter
+    try:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    except OverflowError:
+        return parameter
+
+
 def _descriptor(name):
     """Build the ROS descriptor of a model or node parameter."""
     if name in PARAMETER_SPECS:
@@ -767,6 +783,10 @@ class SimNode(Node):
         return None, params, node_changes
 
     def _pre_set_parameters(self, parameters):
+        # An int for a float parameter becomes a float here: with dynamic typing (which lets
+        # start-up values be ints) rclpy would otherwise retype the descriptor to INTEGER even
+        # when the change is then refused, and `ros2 param describe` would contradict `get`.
+        parameters = [_as_double(p) if _is_float_parameter(p.name) else p for p in parameters]
         # runs before rclpy's own descriptor checks, so every rejection is counted and named
         reason, _, _ = self._check_parameters(parameters)
         if reason is not None:

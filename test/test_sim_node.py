@@ -746,6 +746,19 @@ def test_a_use_sim_time_of_the_wrong_type_is_counted_as_rejected(graph):
     assert result.successful and node.counts['parameters_rejected'] == 1
 
 
+def test_an_int_for_a_float_parameter_keeps_it_a_double_even_when_refused(graph):
+    # with dynamic typing rclpy retyped the descriptor INTEGER before the node refused the value
+    node = _sim_node(graph, **LIGHT_VIB)
+    result, = node.set_parameters([Parameter('publish_rate', value=20000)])
+    assert not result.successful
+    assert node.describe_parameter('publish_rate').type == Parameter.Type.DOUBLE.value
+    assert node.get_parameter('publish_rate').value == 500.0
+    result, = node.set_parameters([Parameter('publish_rate', value=1000)])
+    assert result.successful
+    assert node.get_parameter('publish_rate').type_ == Parameter.Type.DOUBLE
+    assert node.describe_parameter('publish_rate').type == Parameter.Type.DOUBLE.value
+
+
 # ------------------------------------------------------------------ graph
 def test_two_nodes_in_two_namespaces_stay_independent(graph):
     probe = _probe(graph)
