@@ -57,6 +57,7 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
+from piezo_motor_ros.ros_parameters import ints_as_doubles
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -221,6 +222,8 @@ class ControllerNode(Node):
         self._status_timer = self.create_timer(
             1.0 / float(self.get_parameter('status_rate').value), self._publish_status,
             clock=self._steady)
+        # an int for a float parameter becomes a float first (see ros_parameters)
+        self.add_pre_set_parameters_callback(lambda params: ints_as_doubles(self, params))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(

@@ -130,6 +130,7 @@ from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.node_params import MAX_PUBLISH_RATE, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
+from piezo_motor_ros.ros_parameters import ints_as_doubles
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -187,22 +188,6 @@ def _reliable(depth):
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
-
-
-def _is_float_parameter(name):
-    if name in PARAMETER_SPECS:
-        return PARAMETER_SPECS[name].type is float
-    return name in NODE_PARAMETERS and isinstance(NODE_PARAMETERS[name].default, float)
-
-
-def _as_double(parameter):
-    """Return the parameter with an int value as a double (one beyond float range unchanged)."""
-    if parameter.type_ != Parameter.Type.INTEGER:
-        return parameter
-    try:
-        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
-    except OverflowError:
-        return parameter
 
 
 def _descriptor(name):
@@ -783,10 +768,8 @@ class SimNode(Node):
         return None, params, node_changes
 
     def _pre_set_parameters(self, parameters):
-        # An int for a float parameter becomes a float here: with dynamic typing (which lets
-        # start-up values be ints) rclpy would otherwise retype the descriptor to INTEGER even
-        # when the change is then refused, and `ros2 param describe` would contradict `get`.
-        parameters = [_as_double(p) if _is_float_parameter(p.name) else p for p in parameters]
+        # an int for a float parameter becomes a float first (see ros_parameters)
+        parameters = ints_as_doubles(self, parameters)
         # runs before rclpy's own descriptor checks, so every rejection is counted and named
         reason, _, _ = self._check_parameters(parameters)
         if reason is not None:

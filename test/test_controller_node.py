@@ -308,6 +308,21 @@ def test_a_slow_step_table_simulation_is_not_taken_for_stale_feedback(rig):
 
 
 # ------------------------------------------------------------------------------ interfaces
+def test_an_int_for_a_float_parameter_keeps_it_a_double_even_when_refused(rclpy_context):
+    # with dynamic typing rclpy retyped the descriptor INTEGER before the node refused the value
+    node = ControllerNode(context=rclpy_context)
+    try:
+        result, = node.set_parameters([Parameter('status_rate', value=100000)])
+        assert not result.successful
+        assert node.describe_parameter('status_rate').type == Parameter.Type.DOUBLE.value
+        result, = node.set_parameters([Parameter('status_rate', value=5)])
+        assert result.successful
+        assert node.get_parameter('status_rate').value == 5.0
+        assert node.get_parameter('status_rate').type_ == Parameter.Type.DOUBLE
+    finally:
+        node.destroy_node()
+
+
 def test_parameters_have_ranges_and_are_validated(rig):
     r = rig()
     req = DescribeParameters.Request(names=['tolerance', 'stall_bursts', 'k_theta'])
