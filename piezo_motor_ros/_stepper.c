@@ -18,7 +18,8 @@
  *     (stuck or in partial slip), coarse steps (h_max) in deep slip, long steps while stuck
  *     and the stator is quiet;
  *   - a step across which the relative velocity reverses is shortened to end near the reversal;
- *   - the step grid hits every segment boundary and every sample time exactly.
+ *   - the step grid hits every segment boundary and every sample time exactly, except that a
+ *     quiet step (stuck, quiet stator) records the samples inside it from its Hermite paths.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -386,6 +387,38 @@ static inline double stator_ringing(const Model *m, const double *y, double vt, 
     return sqrt(du * du + m->w0sq * u * u);
 }
 
+/*
+ * Record the pending samples strictly inside a quiet step from t_a to t_b = t_a + h, from its
+ * end states (y0 at t_a, y1 at t_b): angles on the cubic Hermite path of each body, velocities
+ * its derivative, the bristle linear, the friction torque the step's (constant) one.  A quiet
+ * step is one of a stuck rotor under a stator whose ringing moves less than 0.05 T_c / sigma0
+ * over it, so these paths are the step's own to far below that; ending the step at every
+ * sample instead (the vibrometer's 8e5 a second) cost 8 steps per stick step.
+ */
+static void record_inside(double *out, const double *st, Py_ssize_t ns, Py_ssize_t *j,
+                          double t_a, double h, const double *y0, const double *y1, double v_a,
+                          double dv, double mf)
+{
+    double t_b = t_a + h, ih = 1.0 / h;
+    while (*j < ns && st[*j] < t_b) {
+        double tau = st[*j] - t_a;
+        double u = tau < 0.0 ? 0.0 : tau * ih, u2 = u * u, u3 = u2 * u;
+        double h00 = 2.0 * u3 - 3.0 * u2 + 1.0, h10 = (u3 - 2.0 * u2 + u) * h;
+        double h01 = 3.0 * u2 - 2.0 * u3, h11 = (u3 - u2) * h;
+        double d00 = (6.0 * u2 - 6.0 * u) * ih, d10 = 3.0 * u2 - 4.0 * u + 1.0;
+        double d11 = 3.0 * u2 - 2.0 * u;
+        double *r = out + 7 * *j;
+        r[0] = v_a + dv * tau;
+        r[1] = h00 * y0[0] + h10 * y0[1] + h01 * y1[0] + h11 * y1[1];
+        r[2] = d00 * (y0[0] - y1[0]) + d10 * y0[1] + d11 * y1[1];
+        r[3] = h00 * y0[2] + h10 * y0[3] + h01 * y1[2] + h11 * y1[3];
+        r[4] = d00 * (y0[2] - y1[2]) + d10 * y0[3] + d11 * y1[3];
+        r[5] = y0[4] + (y1[4] - y0[4]) * u;
+        r[6] = mf;
+        (*j)++;
+    }
+}
+
 /* Record every pending sample at or before t (to rounding) with the present state. */
 static inline void record_samples(double *out, const double *st, Py_ssize_t ns, Py_ssize_t *j,
                                   double t, double v, const double *y, double mf)
@@ -585,7 +618,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                         fabs(va) * m.h_stick < 0.05 * m.gmin;
             double h = quiet ? m.h_stick : h_next;
             double tend = t1;
-            if (j < ns && st[j] < tend) {
+            /* a quiet step is not cut at sample times: it records them from inside */
+            if (j < ns && st[j] < tend && !quiet) {
                 tend = st[j];
             }
             int hits_end = 0;
@@ -715,6 +749,12 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             }
             if (err) {
                 break;
+            }
+            if (quiet) {
+                /* y still holds the step's start */
+                double y1[5] = {o.thp, o.wp, o.ths, o.ws, o.z};
+                record_inside(out, st, ns, &j, t, (hits_end ? tend : t + h) - t, y, y1, vt, dv,
+                              o.m);
             }
             double m_before = mf;
             {

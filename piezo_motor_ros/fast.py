@@ -27,7 +27,10 @@ of drive segments (thousands of steps), never once per step. The scheme:
   slip with a saturated bristle runs at ``max_step``, a stuck rotor under a quiet stator at
   ``stick_step``, and everything else (stator and rotor ringing, stuck or in partial slip) at
   most at ``ring_step``;
-* the step grid hits every drive breakpoint and every sample time exactly.
+* the step grid hits every drive breakpoint and every sample time exactly, except that a step
+  of a stuck rotor under a quiet stator records the samples inside it from the cubic Hermite
+  paths of its end states (the vibrometer's 8e5 samples a second would cut each such step in
+  eight).
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
 measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for the figures,

@@ -220,6 +220,27 @@ def test_stable_with_steps_up_to_10_us(frequency, amplitude, fixed):
     assert np.max(np.abs(res.samples[:, 3])) < 2.0 * swing * cycles
 
 
+def test_samples_inside_quiet_stick_do_not_cut_its_steps():
+    # The vibrometer asks for the rotor angle 8e5 times a second. While the rotor sticks under
+    # a quiet stator (9 ms of each 10 ms period at 100 Hz) a step of 10 us records the samples
+    # inside it from its Hermite path instead of ending at each: 3 cycles sampled every 1.25 us
+    # took 26817 steps, now 7463 (measured), and the samples agree with the reference.
+    params = MotorParams()
+    segments = sawtooth(480.0, 100.0, 3)
+    times = np.arange(1, 24000) * 1.25e-6
+    dense = fast.integrate(params, np.zeros(5), segments, times)
+    assert dense.stats['steps'] < 0.4 * times.size
+    starts = [7999, 15999, 23998]  # 0.01 s, 0.02 s and the last sample, 1.25 us before 0.03 s
+    ref = reference.integrate(params, np.zeros(5), segments, times[starts])
+    assert_allclose(dense.samples[starts, 1:6], ref.samples[:, 1:6], rtol=1e-3, atol=1e-9)
+    # the stuck rotor's velocity from successive angles, in the quiet stick of the second
+    # rise (its fall comes at 20 ms), is the stator's quasi-static one delta dV/dt / k_theta
+    inside = slice(9599, 15600)  # 12-19.5 ms
+    velocity = np.diff(dense.samples[inside, COL_THETA_S]) / 1.25e-6
+    quasi_static = params.delta * 480.0 * 100.0 / params.k_theta
+    assert_allclose(velocity, quasi_static, rtol=0.02)
+
+
 def test_batches_step_like_one_call():
     params = MotorParams()
     whole = MotorModel(params)
