@@ -433,8 +433,10 @@ class SimNode(Node):
         params file with another must (the controller's keys reach this node too); a name that
         neither node declares is a typo, and a typo ignored in silence is a lost setting.
         """
-        known = (set(PARAMETER_SPECS) | set(NODE_PARAMETERS) | set(controller.CONFIG_SPECS)
-                 | set(CONTROLLER_NODE_PARAMETERS) | {'use_sim_time'})
+        # every name declared by now (the schemas', and rclpy's own: use_sim_time,
+        # start_type_description_service, ...) and the controller's
+        known = (set(self.list_parameters([], 0).names) | set(controller.CONFIG_SPECS)
+                 | set(CONTROLLER_NODE_PARAMETERS))
         unknown = tuple(sorted(n for n in self._parameter_overrides
                                if n not in known and not n.startswith('qos_overrides.')))
         for name in unknown:

@@ -724,7 +724,8 @@ def test_shipped_params_file_is_valid_and_fully_used(graph):
 def test_start_up_parameters_no_node_declares_are_named_as_ignored(graph):
     # typos, next to a controller key the shared file may hold for controller_node
     node = _sim_node(graph, **{'k_thetaa': 1.0, 'publish_rat': 2.0, 'drive__amplitud': 1.0,
-                               'coarse_frequency': 500.0, 'k_theta': 300.0})
+                               'coarse_frequency': 500.0, 'k_theta': 300.0,
+                               'start_type_description_service': True})
     assert node.ignored_parameters == ('drive.amplitud', 'k_thetaa', 'publish_rat')
     assert node.model.params.k_theta == 300.0
     probe = _probe(graph)
