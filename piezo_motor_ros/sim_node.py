@@ -90,8 +90,8 @@ time and the stamps say so (never a stamp for a time that was not simulated): di
 the lag and the overruns (callbacks that took longer than their period), and a throttled
 warning is logged. ``real_time_factor`` is ignored in wall mode. An input (drive, load torque,
 ``~/reset``, ``~/enable``) first brings the simulation up to its arrival time, so it takes effect
-then and never in a batch that ended before it arrived (when the node lags, that catch-up takes
-as long as simulating the lag).
+then and never in a batch that ended before it arrived (a node that lags by more than what one
+timer callback simulates, five batches, applies it at its own simulated time, which is late).
 
 ``time_mode: sim``: simulated time starts at 0 and advances in fixed batches of
 1 / ``integrator.batch_rate``, paced at ``real_time_factor`` (0 = as fast as possible);
@@ -661,7 +661,10 @@ class SimNode(Node):
         """
         if self._sim_mode or self._mono0 is None:
             return
-        now = time.monotonic() - self._mono0
+        # at most what one timer callback advances (the joint_states history holds that
+        # burst): a node that lags more applies the input at its own, late, simulated time
+        now = min(time.monotonic() - self._mono0,
+                  self._model.time + MAX_BATCHES_PER_CALLBACK * self._batch)
         if now > self._model.time:
             self._advance(now)
 
