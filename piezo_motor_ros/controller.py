@@ -1111,7 +1111,7 @@ class StepController:
                 if abs(self._x - p.x_cmd) > c.rest_band:
                     # it began after the previous sample
                     p.t_motion = self._t_prev if math.isfinite(self._t_prev) else p.t_cmd
-                elif t - p.t_cmd >= c.start_timeout:
+                elif t - p.t_cmd >= c.start_timeout + self._unseen_ramp(p):
                     return True  # no effect: evaluated as such
                 else:
                     return False
@@ -1121,6 +1121,15 @@ class StepController:
         if t < t_end:
             return False
         return self._at_rest() or t >= t_end + _REST_TIMEOUT
+
+    def _unseen_ramp(self, p):
+        # A DC level is reached along a ramp, and the rotor moves by rest_band (visibly) only
+        # after rest_band / (dc_gain * dc_slew_rate) of it (0.46 s at 1 V/s): that long is
+        # added to start_timeout before a DC move counts as without effect.
+        if p.kind != 'dc':
+            return 0.0
+        c = self._config
+        return min(p.duration, c.rest_band / (self._estimator.dc_gain * c.dc_slew_rate))
 
     def _regressing(self):
         p = self._pending

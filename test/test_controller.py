@@ -303,6 +303,22 @@ def test_a_dc_hold_the_driver_does_not_apply_stops_the_move(table):
     assert model.time - t < 3.0
 
 
+def test_a_slow_dc_ramp_is_not_taken_for_an_unapplied_hold(table):
+    # At 10 V/s the rotor moves by rest_band only 46 ms into the ramp: with start_timeout
+    # 0.05 s and 10 ms of latency the hold was faulted as not applied (a reviewer's repro)
+    config = dataclasses.replace(CONFIG, dc_slew_rate=10.0, start_timeout=0.05)
+    controller = ctl.StepController(config, table)
+    model = MotorModel(slew_rate=10.0)
+    model.advance(0.01)
+    start = float(model.state[2])
+    controller.set_target(start + 2e-5)
+    ctl.run_closed_loop(controller, model, 20.0, SAMPLE, 0.01,
+                        stop_when=lambda c: c.state in DONE)
+    status = controller.status()
+    assert status.state == ctl.SETTLED, status.message
+    assert abs(model.state[2] - (start + 2e-5)) <= TOL
+
+
 def test_a_huge_finite_sample_plans_the_longest_burst_not_a_crash(table):
     controller, _ = make(table)
     controller.set_target(0.0)
