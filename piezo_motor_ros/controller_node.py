@@ -57,7 +57,7 @@ import sys
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.ros_parameters import ints_as_doubles
+from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -167,10 +167,10 @@ class ControllerNode(Node):
         super().__init__('controller_node', **kwargs)
         defaults = ctl.ControllerConfig()
         for name, spec in ctl.CONFIG_SPECS.items():
-            self.declare_parameter(name, getattr(defaults, name), _descriptor(
+            declare(self, name, getattr(defaults, name), _descriptor(
                 name, spec.unit, spec.description, spec.minimum, spec.maximum, spec.type))
         for name, (default, unit, text, lo, hi) in _NODE_FLOATS.items():
-            self.declare_parameter(name, default, _descriptor(name, unit, text, lo, hi))
+            declare(self, name, default, _descriptor(name, unit, text, lo, hi))
         self.declare_parameter('joint_name', 'piezo_rotor', _descriptor(
             'joint_name', '', 'joint controlled: read from joint_states and joint_command',
             kind=str))
@@ -179,7 +179,7 @@ class ControllerNode(Node):
         model_defaults = MotorParams()
         for name, spec in PARAMETER_SPECS.items():
             kind = bool if spec.type is bool else float
-            self.declare_parameter(name, getattr(model_defaults, name), _descriptor(
+            declare(self, name, getattr(model_defaults, name), _descriptor(
                 name, spec.unit, f'motor model for the initial step guess: {spec.description}',
                 spec.minimum, spec.maximum, kind, read_only=True))
 

@@ -130,7 +130,7 @@ from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.node_params import MAX_PUBLISH_RATE, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.ros_parameters import ints_as_doubles
+from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -327,7 +327,7 @@ class SimNode(Node):
         for name in names:
             default = (getattr(MotorParams(), name) if name in PARAMETER_SPECS
                        else NODE_PARAMETERS[name].default)
-            self.declare_parameter(name, default, _descriptor(name))
+            declare(self, name, default, _descriptor(name))
         values = {name: self.get_parameter(name).value for name in names}
         self._ignored = self._unknown_overrides()
         cfg = {name: spec.check(values[name]) for name, spec in NODE_PARAMETERS.items()}

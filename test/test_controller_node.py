@@ -321,6 +321,15 @@ def test_an_int_for_a_float_parameter_keeps_it_a_double_even_when_refused(rclpy_
         assert node.get_parameter('status_rate').type_ == Parameter.Type.DOUBLE
     finally:
         node.destroy_node()
+    # an int start-up value too (-p status_rate:=20), read-only model ones included
+    node = ControllerNode(context=rclpy_context, parameter_overrides=[
+        Parameter('status_rate', value=20), Parameter('k_theta', value=300)])
+    try:
+        for name in ('status_rate', 'k_theta'):
+            assert node.get_parameter(name).type_ == Parameter.Type.DOUBLE, name
+            assert node.describe_parameter(name).type == Parameter.Type.DOUBLE.value, name
+    finally:
+        node.destroy_node()
 
 
 def test_parameters_have_ranges_and_are_validated(rig):

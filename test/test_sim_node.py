@@ -758,6 +758,13 @@ def test_an_int_for_a_float_parameter_keeps_it_a_double_even_when_refused(graph)
     assert result.successful
     assert node.get_parameter('publish_rate').type_ == Parameter.Type.DOUBLE
     assert node.describe_parameter('publish_rate').type == Parameter.Type.DOUBLE.value
+    # an int start-up value too (-p publish_rate:=1000, YAML 1000), read-only ones included
+    started = _sim_node(graph, 'ints', publish_rate=1000, vibrometer__sample_rate=20000,
+                        vibrometer__bandwidth=2000.0)
+    for name in ('publish_rate', 'vibrometer.sample_rate'):
+        assert started.get_parameter(name).type_ == Parameter.Type.DOUBLE, name
+        assert started.describe_parameter(name).type == Parameter.Type.DOUBLE.value, name
+    assert started.get_parameter('publish_rate').value == 1000.0
 
 
 # ------------------------------------------------------------------ graph
