@@ -45,9 +45,16 @@ def declare(node, name, default, descriptor):
     # rclpy keeps the start-up values in this (private) mapping until they are declared
     given = node._parameter_overrides.get(name)
     if (descriptor.type == ParameterType.PARAMETER_DOUBLE and given is not None
-            and given.type_ == Parameter.Type.INTEGER):
+            and given.type_ == Parameter.Type.INTEGER and _in_range(given.value, descriptor)):
+        # (an int out of range stays one: rclpy then leaves it to the node's own check, whose
+        # message names the value and the range in the node's words)
         node._parameter_overrides[name] = _as_double(given)
     return node.declare_parameter(name, default, descriptor)
+
+
+def _in_range(value, descriptor):
+    ranges = descriptor.floating_point_range
+    return not ranges or ranges[0].from_value <= value <= ranges[0].to_value
 
 
 def ints_as_doubles(node, parameters):
