@@ -58,9 +58,9 @@ DEFAULT_MAX_STEP = 3e-6
 #: step of a near-symmetric drive. Measured on Fig. 10's 12-cycle runs at 100 Hz, 480 V (final
 #: rotor angle against the reference; README "Fast integrator"): with 3 µs (max_step) there, duty
 #: 2 % is +8.9 % off and its step per cycle has the wrong sign, duty 98 % -99 %; 2 µs is as bad,
-#: 1 µs gives +0.26 % and -3.5 % (the right step), 0.5 µs +0.14 % and -1.3 %, 0.25 µs -0.05 %
-#: and -0.002 %. 1 µs costs 23 % more steps at 1 kHz and 16 % at 100 Hz; each halving about as
-#: much again.
+#: 1 µs gives -0.27 % and +1.1 % (the right step), 0.5 µs +0.14 % and -1.3 %, 0.25 µs -0.05 %
+#: and -0.002 %. 1 µs costs 23 % more steps at 1 kHz and 16 % at 100 Hz; on the duty-2 % run
+#: 1 µs takes 20676 steps, 0.5 µs 28790 and 0.25 µs 45536.
 DEFAULT_RING_STEP = 1e-6
 #: Smallest step [s], reached only inside velocity reversals.
 DEFAULT_MIN_STEP = 1e-9
