@@ -612,9 +612,15 @@ static PyObject *integrate(PyObject *self, PyObject *args)
         while (t1 - t > 1e-15 * fabs(t1) && !err) {
             double vt = v0 + dv * (t - t0);
             double va = y[1] - y[3];
-            /* long steps only while stuck with a quiet stator: nothing there needs resolving */
+            /*
+             * long steps only while stuck with a quiet stator: nothing there needs resolving.
+             * The ringing bound is 0.01 g per h_stick, not 0.05: stator and rotor ringing
+             * together on k_theta by a few mrad/s passed 0.05, and the samples recorded inside
+             * such steps had velocities 7 % of the stick velocity off (0.01: 1.7 %, 6 % more
+             * steps at 100 Hz, every benchmark error the same; measured).
+             */
             int quiet = fabs(y[4]) < 0.5 * m.gmin &&
-                        stator_ringing(&m, y, vt, dv, mf) * m.h_stick < 0.05 * m.gmin &&
+                        stator_ringing(&m, y, vt, dv, mf) * m.h_stick < 0.01 * m.gmin &&
                         fabs(va) * m.h_stick < 0.05 * m.gmin;
             double h = quiet ? m.h_stick : h_next;
             double tend = t1;

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 from piezo_motor_ros import fast, paper, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
-from piezo_motor_ros.integration import COL_THETA_S
+from piezo_motor_ros.integration import COL_OMEGA_S, COL_THETA_S
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.params import MotorParams, ParameterError
 import pytest
@@ -239,6 +239,18 @@ def test_samples_inside_quiet_stick_do_not_cut_its_steps():
     velocity = np.diff(dense.samples[inside, COL_THETA_S]) / 1.25e-6
     quasi_static = params.delta * 480.0 * 100.0 / params.k_theta
     assert_allclose(velocity, quasi_static, rtol=0.02)
+    # After the start of the first rise (0.15-0.35 ms) stator and rotor still ring together
+    # by a few mrad/s: steps there must not be quiet, or the velocities sampled inside them
+    # are those of a 10 us step (a ringing bound of 0.05 g per stick step let them be: the
+    # rotor's 3.6e-3 rad/s off, 7 % of the stick velocity; measured). The reference runs over
+    # the first 0.4 ms of the rise only.
+    early = slice(119, 280)
+    rise = segments[:1].copy()
+    rise[0, 1] = 4e-4
+    rise[0, 3] = segments[0, 2] + (segments[0, 3] - segments[0, 2]) * 4e-4 / segments[0, 1]
+    ref = reference.integrate(params, np.zeros(5), rise, times[early])
+    assert_allclose(dense.samples[early, COL_OMEGA_S], ref.samples[:, COL_OMEGA_S],
+                    atol=0.01 * quasi_static)
 
 
 def test_batches_step_like_one_call():
