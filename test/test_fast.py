@@ -224,7 +224,7 @@ def test_samples_inside_quiet_stick_do_not_cut_its_steps():
     # The vibrometer asks for the rotor angle 8e5 times a second. While the rotor sticks under
     # a quiet stator (9 ms of each 10 ms period at 100 Hz) a step of 10 us records the samples
     # inside it from its Hermite path instead of ending at each: 3 cycles sampled every 1.25 us
-    # took 26817 steps, now 7463 (measured), and the samples agree with the reference.
+    # took 26817 steps, now 8204 (measured), and the samples agree with the reference.
     params = MotorParams()
     segments = sawtooth(480.0, 100.0, 3)
     times = np.arange(1, 24000) * 1.25e-6
