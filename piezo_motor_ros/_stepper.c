@@ -391,7 +391,7 @@ static inline double stator_ringing(const Model *m, const double *y, double vt, 
  * Record the pending samples strictly inside a quiet step from t_a to t_b = t_a + h, from its
  * end states (y0 at t_a, y1 at t_b): angles on the cubic Hermite path of each body, velocities
  * its derivative, the bristle linear, the friction torque the step's (constant) one.  A quiet
- * step is one of a stuck rotor under a stator whose ringing moves less than 0.05 T_c / sigma0
+ * step is one of a stuck rotor under a stator whose ringing moves less than 0.01 T_c / sigma0
  * over it, so these paths are the step's own to far below that; ending the step at every
  * sample instead (the vibrometer's 8e5 a second) cost 8 steps per stick step.
  */
@@ -527,7 +527,8 @@ static int model_init(Model *m, const double *pr, const double *ctl)
 /*
  * integrate(params, controls, state, segments, sample_times, out, load_torque, m_prev, h_prev)
  *   params: 13 floats, controls: 8 floats (h_max, h_min, h_stick, eta, second_order,
- *   h_bristle, torque_step, h_ring; see fast.py), state: writable float64[5] (updated on success),
+ *   h_bristle, torque_step, h_ring; see fast.py), state: writable float64[5] (updated on
+ *   success),
  *   segments: float64[n*4] rows (t0, t1, v0, v1), sample_times: float64[m] ascending within
  *   (segments[0].t0, segments[-1].t1], out: writable float64[m*7].
  * Returns (steps, newton_iterations, rejected_steps, reversals, stuck_ramp_time, ramp_time,
