@@ -261,6 +261,13 @@ PARAMETER_SPECS = OrderedDict((s.name, s) for s in (
 
 MODEL_KEYS = tuple(PARAMETER_SPECS)
 
+#: Largest bristle deflection at breakaway, t_static / sigma0 [rad]. Table 2 gives 1e-6 rad; a
+#: radian is no bristle at all, so this only catches a sigma0 far off the physical range (and
+#: in units slips). Far beyond it the fast core's bristle update loses every digit (with
+#: sigma0 = 1e-20 N·m/rad the rotor never moved; measured), while up to it the fast
+#: integrator stays within 0.1 % of the reference (test_params.py).
+MAX_BREAKAWAY_DEFLECTION = 1.0
+
 # Keys of config/motor.yaml that belong to the sim node, not to the model: load_params skips
 # them. Dotted names are nested YAML mappings; every key under a listed namespace is skipped.
 NODE_KEYS = ('joint_name', 'publish_rate', 'time_mode', 'real_time_factor', 'max_frequency',
@@ -291,7 +298,8 @@ class MotorParams:
     ------
     ParameterError
         On construction, if any value is missing, of the wrong type, non-finite or out of
-        range, if t_coulomb > t_static, or if the stator is not underdamped
+        range, if t_coulomb > t_static, if t_static / sigma0 exceeds
+        :data:`MAX_BREAKAWAY_DEFLECTION`, or if the stator is not underdamped
         (c_theta >= 2 sqrt(k_theta i_stator)).
 
     """
@@ -321,6 +329,16 @@ class MotorParams:
                 't_coulomb <= t_static',
                 f"parameters 't_coulomb' = {self.t_coulomb!r} and 't_static' = "
                 f'{self.t_static!r} are inconsistent: must be t_coulomb <= t_static (N·m)')
+        breakaway = self.t_static / self.sigma0
+        if not breakaway <= MAX_BREAKAWAY_DEFLECTION:
+            raise ParameterError(
+                't_static, sigma0', (self.t_static, self.sigma0),
+                f't_static / sigma0 <= {MAX_BREAKAWAY_DEFLECTION:g} rad',
+                f"parameters 't_static' = {self.t_static!r} and 'sigma0' = {self.sigma0!r} "
+                f'give a bristle deflection at breakaway t_static / sigma0 = {breakaway:.4g} '
+                f'rad: must be <= {MAX_BREAKAWAY_DEFLECTION:g} rad (LuGre bristles are '
+                'microscopic; Table 2 gives 1e-6 rad), so sigma0 >= '
+                f'{self.t_static / MAX_BREAKAWAY_DEFLECTION:.4g} N·m/rad here')
         critical = 2.0 * math.sqrt(self.k_theta * self.i_stator)
         if not self.c_theta < critical:
             # an overdamped tube does not ring, and the fast core's closed-form stator (a

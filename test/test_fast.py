@@ -15,7 +15,7 @@ from piezo_motor_ros import fast, paper, reference
 from piezo_motor_ros.drive import Drive, DriveCommand
 from piezo_motor_ros.integration import COL_OMEGA_S, COL_THETA_S
 from piezo_motor_ros.model import MotorModel
-from piezo_motor_ros.params import MotorParams, ParameterError
+from piezo_motor_ros.params import MAX_BREAKAWAY_DEFLECTION, MotorParams, ParameterError
 import pytest
 
 #: The issue's accuracy requirement on the final rotor angle.
@@ -362,6 +362,17 @@ def test_a_light_rotor_or_stiff_damper_follows_the_reference(changes):
     ref = reference.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
     res = fast.integrate(params, np.zeros(5), segments, [segments[-1, 1]])
     assert_allclose(res.samples[0, COL_THETA_S], ref.samples[0, COL_THETA_S], rtol=1e-3)
+
+
+@pytest.mark.parametrize('frequency, cycles', [(1000.0, 3), (100.0, 2)])
+def test_the_softest_bristle_allowed_follows_the_reference(frequency, cycles):
+    # t_static / sigma0 at params.MAX_BREAKAWAY_DEFLECTION (1 rad, 1e6 times Table 2's): the
+    # fast core holds the reference there (measured +0.026 % and +0.0006 %); far beyond it,
+    # with sigma0 = 1e-20, its bristle never moved
+    base = MotorParams()
+    params = base.replace(sigma0=base.t_static / MAX_BREAKAWAY_DEFLECTION)
+    ref, fst, _ = final_angles(params, sawtooth(480.0, frequency, cycles))
+    assert_allclose(fst, ref, rtol=1e-3)
 
 
 def test_a_damper_too_fast_to_step_is_refused_naming_the_parameters():

@@ -154,6 +154,19 @@ def test_cross_field_check_names_both_fields():
     assert MotorParams(t_coulomb=2.6e-4).t_coulomb == 2.6e-4
 
 
+def test_a_bristle_softer_than_a_radian_at_breakaway_is_refused_naming_both_fields():
+    # sigma0 = 1e-20 N·m/rad used to pass, and the fast core then never moved the rotor
+    with pytest.raises(ParameterError, match=r"t_static / sigma0 = 2\.6e\+16 rad: must be <= 1 "
+                       r'rad') as info:
+        MotorParams(sigma0=1e-20)
+    assert info.value.name == 't_static, sigma0'
+    assert info.value.value == (2.6e-4, 1e-20)
+    assert 'sigma0 >= 0.00026 N·m/rad' in str(info.value)
+    assert MotorParams(sigma0=2.6e-4).sigma0 == 2.6e-4
+    with pytest.raises(ParameterError, match="'t_static' = 0.5 and 'sigma0' = 0.25"):
+        MotorParams(t_static=0.5, sigma0=0.25)
+
+
 def test_from_mapping_round_trip_unknown_and_missing_keys():
     p = MotorParams(sigma0=300.0)
     assert MotorParams.from_mapping(p.to_dict()) == p
