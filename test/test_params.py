@@ -156,7 +156,7 @@ def test_cross_field_check_names_both_fields():
 
 def test_a_bristle_softer_than_a_radian_at_breakaway_is_refused_naming_both_fields():
     # sigma0 = 1e-20 N·m/rad used to pass, and the fast core then never moved the rotor
-    with pytest.raises(ParameterError, match=r"t_static / sigma0 = 2\.6e\+16 rad: must be <= 1 "
+    with pytest.raises(ParameterError, match=r't_static / sigma0 = 2\.6e\+16 rad: must be <= 1 '
                        r'rad') as info:
         MotorParams(sigma0=1e-20)
     assert info.value.name == 't_static, sigma0'
