@@ -31,8 +31,8 @@ import numpy as np
 
 from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import DEFAULT_SLEW_RATE
-from piezo_motor_ros.params import default_params, load_params, MotorParams, ParameterError
-from piezo_motor_ros.simulate import SIM_NODE_NAME
+from piezo_motor_ros.node_params import load_sim_node_params
+from piezo_motor_ros.params import default_params, MotorParams, ParameterError
 
 #: Resolution of the PNGs [dots per inch]: small files, readable at 100 %.
 DPI = 90
@@ -438,8 +438,7 @@ def model_params_of(data, params_file=None):
 
     """
     if params_file:
-        return (load_params(params_file, node_name=SIM_NODE_NAME, base=default_params()),
-                params_file)
+        return load_sim_node_params(params_file), params_file
     _, _, node_params = _startup_settings(data.custom_data, data.namespace)
     picked = {k: v for k, v in node_params.items()
               if k in MotorParams.__dataclass_fields__}

@@ -56,6 +56,7 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from piezo_motor_ros import controller as ctl
+from piezo_motor_ros.node_params import CONTROLLER_NODE_FLOATS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
 from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -80,13 +81,7 @@ _LEVELS = {
 }
 
 # Node settings that are not controller settings: name -> (default, unit, description, min, max).
-_NODE_FLOATS = {
-    'feedback_timeout': (0.5, 's', 'joint_states older than this (steady clock) stop the drive '
-                         'and report error', 0.01, 60.0),
-    'status_rate': (10.0, 'Hz', 'rate of ~/status (it is also sent on every change of state)',
-                    0.1, 1000.0),
-}
-#: Names of the node's own parameters (beside :data:`controller.CONFIG_SPECS` and the model's).
+_NODE_FLOATS = CONTROLLER_NODE_FLOATS
 NODE_PARAMETER_NAMES = (*_NODE_FLOATS, 'joint_name')
 _WATCHDOG_PERIOD = 0.05
 _DIAGNOSTICS_PERIOD = 1.0

@@ -1,20 +1,22 @@
 """
-Parameter schema of ``sim_node``, free of ROS.
+Parameter schemas of ``sim_node`` and ``controller_node``, free of ROS.
 
-:data:`NODE_PARAMETERS` holds the node's own parameters (the model's are
+:data:`NODE_PARAMETERS` holds the sim node's own parameters (the model's are
 :data:`piezo_motor_ros.params.PARAMETER_SPECS`): name, default (which fixes the type), unit,
 description and range. ``sim_node`` builds its descriptors and checks from it, and ``simulate``
 checks the node keys of a params file that shape the model with the same entries, so the two
-refuse the same files.
+refuse the same files. :data:`CONTROLLER_NODE_KEYS` names what ``controller_node`` declares, so
+that a params file shared by both nodes is read alike by ``sim_node``, ``simulate`` and
+``analyze``.
 """
 
 import dataclasses
 import math
 
-from piezo_motor_ros import fast
+from piezo_motor_ros import controller, fast
 from piezo_motor_ros.drive import MAX_CYCLES, MIN_FREQUENCY
 from piezo_motor_ros.model import DEFAULT_MAX_FREQUENCY, DEFAULT_SLEW_RATE, MAX_LOAD_TORQUE
-from piezo_motor_ros.params import as_float, ParameterError
+from piezo_motor_ros.params import as_float, default_params, load_params, ParameterError
 from piezo_motor_ros.vibrometer import DEFAULT_OVERSAMPLING
 
 _INT32_MAX = 2 ** 31 - 1
@@ -169,3 +171,49 @@ NODE_PARAMETERS = {p.name: p for p in (
     _p('integrator.batch_rate', 100.0, 'Hz', 'simulation batches per second (wall timer rate; '
        'in sim mode batches of 1/batch_rate s)', 1.0, 1000.0, read_only=True),
 )}
+
+
+#: controller_node's own floats (beside :data:`controller.CONFIG_SPECS` and the model's): name ->
+#: (default, unit, description, minimum, maximum), ranges inclusive.
+CONTROLLER_NODE_FLOATS = {
+    'feedback_timeout': (0.5, 's', 'joint_states older than this (steady clock) stop the drive '
+                         'and report error', 0.01, 60.0),
+    'status_rate': (10.0, 'Hz', 'rate of ~/status (it is also sent on every change of state)',
+                    0.1, 1000.0),
+}
+
+#: Every name controller_node declares that is not a model parameter.
+CONTROLLER_NODE_KEYS = frozenset((*controller.CONFIG_SPECS, *CONTROLLER_NODE_FLOATS,
+                                  'joint_name'))
+
+#: Node name whose section of a params file applies on top of ``/**`` (sim_node's default name).
+SIM_NODE_NAME = 'sim_node'
+
+
+def load_sim_node_params(path):
+    """
+    Read the model parameters of a ROS params file as ``sim_node`` reads them.
+
+    The ``/**`` section, then a ``sim_node`` section on top (or else the file's only section);
+    a model key the file lacks keeps its default (Table 2), and controller_node's keys
+    (:data:`CONTROLLER_NODE_KEYS`, a file both nodes share) are no typos. ``simulate``,
+    ``analyze`` and ``reproduce_paper`` read ``--params-file`` with this.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The YAML file.
+
+    Returns
+    -------
+    MotorParams
+        The validated parameters.
+
+    Raises
+    ------
+    ParameterError
+        Naming a bad value, or an unknown key (with the closest known name).
+
+    """
+    return load_params(path, node_name=SIM_NODE_NAME, base=default_params(),
+                       also_known=CONTROLLER_NODE_KEYS)

@@ -7,6 +7,7 @@ The field names of :class:`MotorParams` are the public schema shared by ``config
 
 from collections import OrderedDict
 import dataclasses
+import difflib
 import math
 import numbers
 import os
@@ -515,7 +516,7 @@ def read_ros_parameters(path, node_name=None):
     return flat
 
 
-def load_params(path, node_name=None, base=None, strict=True):
+def load_params(path, node_name=None, base=None, strict=True, also_known=()):
     """
     Load model parameters from a ROS 2 parameters YAML file.
 
@@ -532,7 +533,11 @@ def load_params(path, node_name=None, base=None, strict=True):
     base : MotorParams, optional
         Source of model parameters absent from the file; without it all must be present.
     strict : bool
-        If True, keys that are neither model nor node keys (typos) are an error.
+        If True, keys that are neither model nor node keys nor in ``also_known`` (typos) are
+        an error.
+    also_known : collection of str
+        Other keys that are not typos: another node's, in a file both nodes read
+        (:data:`piezo_motor_ros.node_params.CONTROLLER_NODE_KEYS`).
 
     Returns
     -------
@@ -548,13 +553,20 @@ def load_params(path, node_name=None, base=None, strict=True):
     flat = read_ros_parameters(path, node_name)
     model = {k: v for k, v in flat.items() if k in PARAMETER_SPECS}
     if strict:
-        stray = sorted(k for k in flat if k not in PARAMETER_SPECS and not _is_node_key(k))
+        stray = sorted(k for k in flat if k not in PARAMETER_SPECS and not _is_node_key(k)
+                       and k not in also_known)
         if stray:
+            others = (f'; other nodes\' keys are {", ".join(sorted(also_known))}'
+                      if also_known else '')
+            known = sorted({*PARAMETER_SPECS, *NODE_KEYS, *also_known})
+            hints = [(k, difflib.get_close_matches(k, known, n=1)) for k in stray]
+            hint = ''.join(f' ({k!r}: did you mean {c[0]!r}?)' for k, c in hints if c)
             raise ParameterError(
                 ', '.join(stray), [flat[k] for k in stray], 'a model or node parameter',
-                f'unknown key(s) {", ".join(repr(k) for k in stray)} in {str(path)!r}: model '
-                f'parameters are {", ".join(MODEL_KEYS)}; node keys are '
-                f'{", ".join(NODE_KEYS)} and {", ".join(n + ".*" for n in NODE_NAMESPACES)}')
+                f'unknown key(s) {", ".join(repr(k) for k in stray)} in {str(path)!r}{hint}: '
+                f'model parameters are {", ".join(MODEL_KEYS)}; node keys are '
+                f'{", ".join(NODE_KEYS)} and {", ".join(n + ".*" for n in NODE_NAMESPACES)}'
+                f'{others}')
     return MotorParams.from_mapping(model, base=base)
 
 

@@ -30,8 +30,8 @@ import numpy as np
 from piezo_motor_ros import paper
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.experiments import find_stall_torque, measure_step, run
-from piezo_motor_ros.params import default_params, load_params, ParameterError
-from piezo_motor_ros.simulate import SIM_NODE_NAME
+from piezo_motor_ros.node_params import load_sim_node_params
+from piezo_motor_ros.params import default_params, ParameterError
 
 #: Radius at which Fig. 14's masses pull on the rotor [m]. The paper hangs them from the shaft
 #: "by a thin wire" without giving the radius; we take the shaft's (diameter 2 mm, section 2).
@@ -546,7 +546,7 @@ def main(argv=None):
     parser.add_argument('--no-figures', action='store_true', help='write only the table')
     args = parser.parse_args(argv)
     try:
-        params = (load_params(args.params_file, node_name=SIM_NODE_NAME) if args.params_file
+        params = (load_sim_node_params(args.params_file) if args.params_file
                   else default_params())
     except (OSError, ParameterError, ValueError) as exc:
         parser.exit(2, f'reproduce_paper: error: --params-file {args.params_file}: {exc}\n')

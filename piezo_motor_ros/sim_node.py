@@ -124,11 +124,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import numpy as np
-from piezo_motor_ros import controller, fast, regime
-from piezo_motor_ros.controller_node import NODE_PARAMETER_NAMES as CONTROLLER_NODE_PARAMETERS
+from piezo_motor_ros import fast, regime
 from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import MotorModel
-from piezo_motor_ros.node_params import MAX_PUBLISH_RATE, NODE_PARAMETERS
+from piezo_motor_ros.node_params import CONTROLLER_NODE_KEYS, MAX_PUBLISH_RATE, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
 from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
@@ -435,8 +434,7 @@ class SimNode(Node):
         """
         # every name declared by now (the schemas', and rclpy's own: use_sim_time,
         # start_type_description_service, ...) and the controller's
-        known = (set(self.list_parameters([], 0).names) | set(controller.CONFIG_SPECS)
-                 | set(CONTROLLER_NODE_PARAMETERS))
+        known = set(self.list_parameters([], 0).names) | CONTROLLER_NODE_KEYS
         unknown = tuple(sorted(n for n in self._parameter_overrides
                                if n not in known and not n.startswith('qos_overrides.')))
         for name in unknown:

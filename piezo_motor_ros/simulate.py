@@ -32,17 +32,13 @@ import numpy as np
 from piezo_motor_ros import experiments
 from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import INTEGRATORS, MAX_LOAD_TORQUE, MotorModel
-from piezo_motor_ros.node_params import NODE_PARAMETERS
-from piezo_motor_ros.params import (default_params, load_params, PARAMETER_SPECS,
-                                    ParameterError, read_ros_parameters)
+from piezo_motor_ros.node_params import load_sim_node_params, NODE_PARAMETERS, SIM_NODE_NAME
+from piezo_motor_ros.params import (default_params, PARAMETER_SPECS, ParameterError,
+                                    read_ros_parameters)
 
 #: Evenly spaced samples written by ``--output``; every period start is added to them when
 #: there are no more period starts than this, so a file has at most twice as many rows.
 MAX_OUTPUT_ROWS = 20001
-#: Node whose section of a ``--params-file`` applies on top of ``/**``: ``simulate`` runs
-#: the model that ``sim_node`` would run from the same file.
-SIM_NODE_NAME = 'sim_node'
-
 
 #: Node keys of a ``--params-file`` that shape the model ``sim_node`` builds: file key ->
 #: :class:`MotorModel` keyword (None for the load). They are checked with sim_node's own
@@ -102,7 +98,7 @@ def build_parser():
 
 
 def _params(args):
-    params = (load_params(args.params_file, node_name=SIM_NODE_NAME) if args.params_file
+    params = (load_sim_node_params(args.params_file) if args.params_file
               else default_params())
     changes = {}
     for item in args.param:

@@ -18,6 +18,7 @@ from matplotlib import image
 from piezo_motor_ros import analyze
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.experiments import measure_step
+from piezo_motor_ros.params import MotorParams
 from piezo_motor_ros.recording import BagRecorder, RecordNode
 from piezo_motor_ros.sim_node import SimNode
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
@@ -422,3 +423,12 @@ def test_a_run_without_a_known_drive_has_an_unknown_regime(tmp_path):
     assert seg['drive'] is None and seg['average_speed_rad_s'] == pytest.approx(0.5)
     # the rotor turns: nothing says it was idle
     assert seg['regime'] == 'unknown'
+
+
+def test_a_params_file_shared_with_the_controller_gives_the_model_sim_node_runs(tmp_path):
+    # controller_node's keys in /** used to be refused as typos
+    path = tmp_path / 'shared.yaml'
+    path.write_text('/**:\n  ros__parameters:\n    sigma0: 300.0\n    tolerance: 1.0e-5\n'
+                    '    status_rate: 5.0\n', encoding='utf-8')
+    params, source = analyze.model_params_of(None, params_file=str(path))
+    assert params == MotorParams(sigma0=300.0) and source == str(path)

@@ -296,3 +296,17 @@ def test_derived_quantities_of_table_2():
     assert q.reduced_inertia == pytest.approx(2.5e-9 * 5.3e-9 / 7.8e-9, rel=1e-12)
     assert q.ring_down_time == pytest.approx(2 * q.quality_factor / q.natural_angular_frequency)
     assert derived_quantities(MotorParams(c_theta=0.0)).quality_factor == math.inf
+
+
+def test_load_params_takes_the_keys_it_is_told_are_another_nodes(tmp_path):
+    path = write_params(tmp_path, {'/**': {'ros__parameters': {'sigma0': 300.0,
+                                                               'tolerance': 1e-5}}})
+    with pytest.raises(ParameterError, match="unknown key.*'tolerance'"):
+        load_params(path, base=MotorParams())
+    assert load_params(path, base=MotorParams(),
+                       also_known={'tolerance'}) == MotorParams(sigma0=300.0)
+    typo = write_params(tmp_path, {'/**': {'ros__parameters': {'sigma0': 300.0,
+                                                               'tolerence': 1e-5}}})
+    with pytest.raises(ParameterError, match="'tolerence': did you mean 'tolerance'") as info:
+        load_params(typo, base=MotorParams(), also_known={'tolerance'})
+    assert info.value.name == 'tolerence'

@@ -322,3 +322,32 @@ def test_reference_runs_report_progress_in_small_chunks():
     experiments.run(DriveCommand(480.0, 1000.0, 0.0, 1, 0), 0.003, integrator='reference',
                     progress=calls.append)
     assert_allclose(calls, [1 / 3, 2 / 3, 1.0], rtol=1e-12)
+
+
+SHARED = """/**:
+  ros__parameters:
+    sigma0: 300.0
+    publish_rate: 200.0
+    tolerance: 1.0e-5
+    status_rate: 5.0
+controller_node:
+  ros__parameters:
+    settle_time: 0.2
+"""
+
+
+def test_a_params_file_shared_with_the_controller_reads_as_sim_node_reads_it(tmp_path, capsys):
+    # controller_node's keys in /** and model keys left out (defaults) used to exit 2; the
+    # file now gives what sim_node would run: Table 2 with sigma0 = 300
+    path = tmp_path / 'shared.yaml'
+    path.write_text(SHARED)
+    args = ('--amplitude', '480', '--frequency', '200', '--cycles', '2')
+    from_file = run_json(capsys, *args, '--params-file', str(path))
+    from_flag = run_json(capsys, *args, '--param', 'sigma0=300')
+    assert from_file['final_angle_rad'] == from_flag['final_angle_rad']
+    path.write_text(SHARED.replace('tolerance:', 'tolerence:'))
+    with pytest.raises(SystemExit) as exc:
+        main(list(args) + ['--params-file', str(path)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "'tolerence'" in err and "did you mean 'tolerance'?" in err
