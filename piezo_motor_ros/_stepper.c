@@ -17,9 +17,14 @@
  *     torque changes fast (torque_step), steps of at most h_ring while stator and rotor ring
  *     (stuck or in partial slip), coarse steps (h_max) in deep slip, long steps while stuck
  *     and the stator is quiet;
+ *   - where the bristle is well below g (stuck and ringing, or a quiet stick) the model is nearly
+ *     linear and is propagated by exponential collocation steps (exact for the linear part, the
+ *     bristle's nonlinear term |v| z / g quadratic in time): LIN_RING_FACTOR h_ring while
+ *     ringing, LIN_QUIET_FACTOR h_stick while quiet (see lin_step);
  *   - a step across which the relative velocity reverses is shortened to end near the reversal;
  *   - the step grid hits every segment boundary and every sample time exactly, except that a
- *     quiet step (stuck, quiet stator) records the samples inside it from its Hermite paths.
+ *     quiet step (stuck, quiet stator) and an exponential step record the samples inside them
+ *     from their Hermite paths.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -43,6 +48,18 @@
 typedef struct {
     double h, e11, e12, e21, e22;
 } Prop;
+
+/*
+ * Exponential collocation step of length h (lin_step): the mid-step and end states are affine
+ * in the bristle's nonlinear term N = |v| z / g(v) at mid-step and end,
+ *   y(tau) = E y0 + uv vt + wv dv + ul load + c0 N0 + cm Nm + c1 N1   (tau = h),
+ * and of the mid-step state only v = wp - ws and z are needed (Ev, Ez, ...v, ...z).
+ */
+typedef struct {
+    double h;
+    double E[25], uv[5], wv[5], ul[5], c0[5], cm[5], c1[5];
+    double Ev[5], Ez[5], uvv, uvz, wvv, wvz, ulv, ulz, c0v, c0z, cmv, cmz, c1v, c1z;
+} LinProp;
 
 typedef struct {
     /* physical parameters */
@@ -149,6 +166,8 @@ static inline double bristle_z1(double z0, double x, double g, double *dzdx, dou
 
 typedef struct {
     double thp, wp, ths, ws, z, m, x;
+    /* the bristle's nonlinear term |v| z / g at the step's ends (exponential steps only) */
+    double n0, n1;
     int iters;
 } StepOut;
 
@@ -397,7 +416,7 @@ static inline double stator_ringing(const Model *m, const double *y, double vt, 
  */
 static void record_inside(double *out, const double *st, Py_ssize_t ns, Py_ssize_t *j,
                           double t_a, double h, const double *y0, const double *y1, double v_a,
-                          double dv, double mf)
+                          double dv, double mf, const double *zd)
 {
     double t_b = t_a + h, ih = 1.0 / h;
     while (*j < ns && st[*j] < t_b) {
@@ -413,8 +432,18 @@ static void record_inside(double *out, const double *st, Py_ssize_t ns, Py_ssize
         r[2] = d00 * (y0[0] - y1[0]) + d10 * y0[1] + d11 * y1[1];
         r[3] = h00 * y0[2] + h10 * y0[3] + h01 * y1[2] + h11 * y1[3];
         r[4] = d00 * (y0[2] - y1[2]) + d10 * y0[3] + d11 * y1[3];
-        r[5] = y0[4] + (y1[4] - y0[4]) * u;
-        r[6] = mf;
+        if (zd) {
+            /*
+             * an exponential step: the bristle on its Hermite path too (z' = v - N at both
+             * ends), the friction torque sigma0 z + sigma1 z' + B v from it
+             */
+            r[5] = h00 * y0[4] + h10 * zd[0] + h01 * y1[4] + h11 * zd[1];
+            double zdu = d00 * (y0[4] - y1[4]) + d10 * zd[0] + d11 * zd[1];
+            r[6] = zd[2] * r[5] + zd[3] * zdu + zd[4] * (r[2] - r[4]);
+        } else {
+            r[5] = y0[4] + (y1[4] - y0[4]) * u;
+            r[6] = mf;
+        }
         (*j)++;
     }
 }
@@ -436,6 +465,486 @@ static inline void record_samples(double *out, const double *st, Py_ssize_t ns, 
     }
 }
 
+/* ---------------------------------------------------------------------------------------- */
+/* Exponential steps of the near-linear bristle regime                                       */
+/* ---------------------------------------------------------------------------------------- */
+
+/*
+ * Where the bristle deflection is well below g (stuck, stator and rotor ringing together on
+ * k_theta, or a quiet stick), the LuGre model is nearly linear: with N = |v| z / g(v) the
+ * bristle's nonlinear term, z' = v - N and M = sigma0 z + (sigma1 + B) v - sigma1 N, so
+ * y' = A y + f(t) + N(t) en with A constant, f the drive (linear in t over a segment) and the
+ * load, en = (0, sigma1/Ip, 0, -sigma1/Is, -1).  An exponential collocation step propagates
+ * the linear part exactly (E = exp(A h), phi functions) and takes N quadratic in time through
+ * its values at 0, h/2 and h, solved for (Nm, N1) by a 2 x 2 Newton (the mid-step and end
+ * states are affine in them).  Measured on stuck states of the 1 kHz run: per 3 us step of stuck
+ * ringing, the slip error is 1e-5-1e-3 of the trapezoid-in-N version's; where v reverses inside
+ * the step N has a kink that the quadratic misses (error ~ h^2), so those steps are redone in
+ * LIN_NSUB substeps (unless the slip of the step is negligible against g).
+ *
+ * Measured on the five benchmark cases and Fig. 10's duty 2 %/98 % (12 cycles at 100 Hz, the
+ * sensitive case), against the scheme without these steps: with LIN_Z 0.45 and 10 h_stick,
+ * 100 Hz takes 49 % fewer steps, 1 kHz 21 %, friction x36 30 %, 4 and 10 kHz the same, every
+ * benchmark error within 0.12 %; duty 2 % final -0.10 %, duty 98 % +0.97 %.  That case swings
+ * with the step grid (ring_step 0.8-1.25 us: the step per cycle of the plain scheme spreads by
+ * 13 % rms, of this one by 5 %).  The trapezoid in N instead of the quadratic made the step per
+ * cycle 10-23 % too small at 2-3 us; LIN_Z 0.25 cuts fewer steps (1 kHz 18 %, x36 5 %) at a
+ * similar spread; 5 us ring steps are biased (-10 %).  Samples inside these steps come from the
+ * Hermite paths of the ends, the bristle's too (z' = v - N).
+ */
+/* ring steps of this many h_ring, where |z| < LIN_Z g at both ends */
+#define LIN_RING_FACTOR 3.0
+#define LIN_Z 0.45
+/* quiet-stick steps of this many h_stick, where |z| < LIN_QUIET_Z g at both ends */
+#define LIN_QUIET_FACTOR 10.0
+#define LIN_QUIET_Z 0.5
+/* substeps of a step with a reversal of v inside (ring, quiet) */
+#define LIN_NSUB 4
+#define LIN_QNSUB 8
+/* Newton on (Nm, N1) stops at a correction below this fraction of the velocities at stake */
+#define LIN_TOL 1e-4
+/* a reversal inside a step is resolved only if max|N| h exceeds this many g */
+#define LIN_KINK_TOL 1e-4
+#define LIN_NMAX 20
+
+/*
+ * What the exponential steps need of the model, copied out of it: the address of the Model
+ * of integrate() then never leaves its inlined code (passing &m to a function that is not
+ * inlined slowed every step by 5-8 %, measured).
+ */
+typedef struct {
+    double k, c, ip, is, inv_ip, inv_is, s0, s1, b, delta, gmin, gc, gdelta, inv_vs, alpha;
+} LinPar;
+
+static inline void lin_par(LinPar *p, const Model *m)
+{
+    p->k = m->k;
+    p->c = m->c;
+    p->ip = m->ip;
+    p->is = m->is;
+    p->inv_ip = m->inv_ip;
+    p->inv_is = m->inv_is;
+    p->s0 = m->s0;
+    p->s1 = m->s1;
+    p->b = m->b;
+    p->delta = m->delta;
+    p->gmin = m->gmin;
+    p->gc = m->gc;
+    p->gdelta = m->gdelta;
+    p->inv_vs = m->inv_vs;
+    p->alpha = m->alpha;
+}
+
+/* the exponential steps' propagators: ringing, its substeps, quiet stick, its substeps */
+typedef struct {
+    int on;
+    LinProp lr, lr_sub, lq, lq_sub;
+} LinSet;
+
+/* R = exp(X) for an n x n matrix (n <= LIN_NMAX): scaling and squaring, Taylor of degree 18 */
+static void expm_n(int n, const double *X, double *R)
+{
+    double nrm = 0.0;
+    for (int i = 0; i < n; i++) {
+        double r = 0.0;
+        for (int j = 0; j < n; j++) {
+            r += fabs(X[i * n + j]);
+        }
+        if (r > nrm) {
+            nrm = r;
+        }
+    }
+    int s = 0;
+    while (nrm > 0.25 && s < 60) {
+        nrm *= 0.5;
+        s++;
+    }
+    double sc = ldexp(1.0, -s);
+    double Y[LIN_NMAX * LIN_NMAX], T[LIN_NMAX * LIN_NMAX];
+    for (int i = 0; i < n * n; i++) {
+        Y[i] = X[i] * sc;
+        R[i] = 0.0;
+    }
+    for (int i = 0; i < n; i++) {
+        R[i * n + i] = 1.0;
+    }
+    /* Horner: R = I + Y (I + Y/2 (I + Y/3 (...))) */
+    for (int kk = 18; kk >= 1; kk--) {
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) {
+                double acc = 0.0;
+                for (int l = 0; l < n; l++) {
+                    acc += Y[i * n + l] * R[l * n + j];
+                }
+                T[i * n + j] = acc / kk + (i == j ? 1.0 : 0.0);
+            }
+        }
+        memcpy(R, T, sizeof(double) * n * n);
+    }
+    for (int q = 0; q < s; q++) {
+        for (int i = 0; i < n; i++) {
+            for (int j = 0; j < n; j++) {
+                double acc = 0.0;
+                for (int l = 0; l < n; l++) {
+                    acc += R[i * n + l] * R[l * n + j];
+                }
+                T[i * n + j] = acc;
+            }
+        }
+        memcpy(R, T, sizeof(double) * n * n);
+    }
+}
+
+/* the linear part A of the model (N = 0), row-major 5 x 5 */
+static void lin_matrix(const LinPar *m, double *A)
+{
+    double d = m->s1 + m->b;
+    for (int i = 0; i < 25; i++) {
+        A[i] = 0.0;
+    }
+    A[0 * 5 + 1] = 1.0;
+    A[1 * 5 + 0] = -m->k * m->inv_ip;
+    A[1 * 5 + 1] = -(m->c + d) * m->inv_ip;
+    A[1 * 5 + 3] = d * m->inv_ip;
+    A[1 * 5 + 4] = -m->s0 * m->inv_ip;
+    A[2 * 5 + 3] = 1.0;
+    A[3 * 5 + 1] = d * m->inv_is;
+    A[3 * 5 + 3] = -d * m->inv_is;
+    A[3 * 5 + 4] = m->s0 * m->inv_is;
+    A[4 * 5 + 1] = 1.0;
+    A[4 * 5 + 3] = -1.0;
+}
+
+/*
+ * E = exp(A tau), P_k = tau^k phi_k(A tau) (k = 1..3) from the exponential of the augmented
+ * matrix [[X, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], 0], X = A tau, in a state scaled to time
+ * units of tau (velocities times tau) so that X is balanced.
+ */
+static void lin_phis(const LinPar *m, double tau, double *E, double *P1, double *P2, double *P3)
+{
+    double A[25], D[5] = {1.0, 1.0 / tau, 1.0, 1.0 / tau, 1.0};
+    lin_matrix(m, A);
+    double X[400], R[400];
+    for (int i = 0; i < 400; i++) {
+        X[i] = 0.0;
+    }
+    for (int i = 0; i < 5; i++) {
+        for (int j = 0; j < 5; j++) {
+            X[i * 20 + j] = A[i * 5 + j] * tau * D[j] / D[i];
+        }
+        X[i * 20 + 5 + i] = 1.0;
+        X[(5 + i) * 20 + 10 + i] = 1.0;
+        X[(10 + i) * 20 + 15 + i] = 1.0;
+    }
+    expm_n(20, X, R);
+    for (int i = 0; i < 5; i++) {
+        for (int j = 0; j < 5; j++) {
+            double f = D[i] / D[j];
+            E[i * 5 + j] = R[i * 20 + j] * f;
+            P1[i * 5 + j] = tau * R[i * 20 + 5 + j] * f;
+            P2[i * 5 + j] = tau * tau * R[i * 20 + 10 + j] * f;
+            P3[i * 5 + j] = tau * tau * tau * R[i * 20 + 15 + j] * f;
+        }
+    }
+}
+
+/*
+ * The state at tau (h/2 or h) of a step of length h:
+ *   y(tau) = E y0 + uv vt + wv dv + ul load + c0 N0 + cm Nm + c1 N1.
+ */
+static void lin_at(const LinPar *m, double h, double tau, double *E, double *uv, double *wv,
+                   double *ul, double *c0, double *cm, double *c1)
+{
+    double P1[25], P2[25], P3[25];
+    lin_phis(m, tau, E, P1, P2, P3);
+    double en[5] = {0.0, m->s1 * m->inv_ip, 0.0, -m->s1 * m->inv_is, -1.0};
+    double ih = 1.0 / h, ih2 = ih * ih;
+    for (int i = 0; i < 5; i++) {
+        uv[i] = P1[i * 5 + 1] * m->delta * m->inv_ip;
+        wv[i] = P2[i * 5 + 1] * m->delta * m->inv_ip;
+        ul[i] = -P1[i * 5 + 3] * m->inv_is;
+        /* Q_k = int_0^tau e^{A (tau - s)} s^k ds en = k! tau^{k+1} phi_{k+1}(A tau) en */
+        double q0 = 0.0, q1 = 0.0, q2 = 0.0;
+        for (int j = 0; j < 5; j++) {
+            q0 += P1[i * 5 + j] * en[j];
+            q1 += P2[i * 5 + j] * en[j];
+            q2 += 2.0 * P3[i * 5 + j] * en[j];
+        }
+        /* N(s) = N0 L0 + Nm Lm + N1 L1, the Lagrange basis on 0, h/2, h in powers of s */
+        c0[i] = q0 - 3.0 * q1 * ih + 2.0 * q2 * ih2;
+        cm[i] = 4.0 * q1 * ih - 4.0 * q2 * ih2;
+        c1[i] = -q1 * ih + 2.0 * q2 * ih2;
+    }
+}
+
+static void lin_make(LinProp *L, double h, const LinPar *m)
+{
+    lin_at(m, h, h, L->E, L->uv, L->wv, L->ul, L->c0, L->cm, L->c1);
+    double E[25], uv[5], wv[5], ul[5], c0[5], cm[5], c1[5];
+    lin_at(m, h, 0.5 * h, E, uv, wv, ul, c0, cm, c1);
+    for (int j = 0; j < 5; j++) {
+        L->Ev[j] = E[5 + j] - E[15 + j];
+        L->Ez[j] = E[20 + j];
+    }
+    L->uvv = uv[1] - uv[3];
+    L->uvz = uv[4];
+    L->wvv = wv[1] - wv[3];
+    L->wvz = wv[4];
+    L->ulv = ul[1] - ul[3];
+    L->ulz = ul[4];
+    L->c0v = c0[1] - c0[3];
+    L->c0z = c0[4];
+    L->cmv = cm[1] - cm[3];
+    L->cmz = cm[4];
+    L->c1v = c1[1] - c1[3];
+    L->c1z = c1[4];
+    L->h = h;
+}
+
+/*
+ * The propagators made last, keyed on everything they depend on: model_init runs on every
+ * call of integrate (with the GIL held) and one propagator is two 20 x 20 exponentials.
+ */
+#define LIN_CACHE 8
+static struct {
+    double key[9];
+    LinProp L;
+} lin_cache[LIN_CACHE];
+static int lin_cache_n = 0, lin_cache_next = 0;
+
+static void lin_make_cached(LinProp *L, double h, const LinPar *m)
+{
+    double key[9] = {h, m->k, m->c, m->ip, m->is, m->s0, m->s1, m->b, m->delta};
+    for (int i = 0; i < lin_cache_n; i++) {
+        if (memcmp(lin_cache[i].key, key, sizeof(key)) == 0) {
+            *L = lin_cache[i].L;
+            return;
+        }
+    }
+    lin_make(L, h, m);
+    memcpy(lin_cache[lin_cache_next].key, key, sizeof(key));
+    lin_cache[lin_cache_next].L = *L;
+    lin_cache_next = (lin_cache_next + 1) % LIN_CACHE;
+    if (lin_cache_n < LIN_CACHE) {
+        lin_cache_n++;
+    }
+}
+
+/*
+ * g(v) for the exponential steps: exp(-s) of the Stribeck curve from exp_neg (within 2 ulp
+ * below s = 1/16, its 8th power up to s = 1/2, within ~20 ulp), the library beyond
+ */
+static inline double stribeck_g_lin(const LinPar *m, double v, double *dgdv)
+{
+    if (m->alpha != 2.0) {
+        double r = fabs(v) * m->inv_vs, s = pow(r, m->alpha);
+        if (s > 40.0) {
+            *dgdv = 0.0;
+            return m->gc;
+        }
+        double e = exp(-s);
+        *dgdv = r > 0.0 ? -m->gdelta * e * m->alpha * s / v : 0.0;
+        return m->gc + m->gdelta * e;
+    }
+    double r = v * m->inv_vs, s = r * r, e;
+    if (s < 0.0625) {
+        e = exp_neg(s);
+    } else if (s < 0.5) {
+        e = exp_neg(0.125 * s);
+        e *= e;
+        e *= e;
+        e *= e;
+    } else if (s > 40.0) {
+        *dgdv = 0.0;
+        return m->gc;
+    } else {
+        e = exp(-s);
+    }
+    *dgdv = -m->gdelta * e * 2.0 * v * m->inv_vs * m->inv_vs;
+    return m->gc + m->gdelta * e;
+}
+
+/* N = |v| z / g(v) and its partial derivatives */
+static inline double bristle_nd(const LinPar *m, double v, double z, double *dndv, double *dndz)
+{
+    double dg;
+    double g = stribeck_g_lin(m, v, &dg);
+    double ig = 1.0 / g;
+    double av = fabs(v), sv = v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0);
+    *dndz = av * ig;
+    *dndv = (sv - av * dg * ig) * z * ig;
+    return av * z * ig;
+}
+
+/*
+ * One collocation step of L->h.  Returns 1 with *o filled if Newton converged and
+ * |z1| < zthr g; *kinked is set where v reverses inside (at the nodes) and the step's slip
+ * matters.
+ */
+static int lin_step1(const LinPar *m, const LinProp *L, const double *y, double vt, double dv,
+                     double load, double zthr, StepOut *o, int *kinked)
+{
+    *kinked = 0;
+    double v0 = y[1] - y[3];
+    double dd1, dd2;
+    double n0 = bristle_nd(m, v0, y[4], &dd1, &dd2);
+    double yl[5];
+    for (int i = 0; i < 5; i++) {
+        const double *e = L->E + 5 * i;
+        yl[i] = e[0] * y[0] + e[1] * y[1] + e[2] * y[2] + e[3] * y[3] + e[4] * y[4] +
+                L->uv[i] * vt + L->wv[i] * dv + L->ul[i] * load + L->c0[i] * n0;
+    }
+    double vl1 = yl[1] - yl[3], zl1 = yl[4];
+    double c1mv = L->cm[1] - L->cm[3], c1mz = L->cm[4], c11v = L->c1[1] - L->c1[3];
+    double c11z = L->c1[4];
+    const double *ev = L->Ev, *ez = L->Ez;
+    double vlm = ev[0] * y[0] + ev[1] * y[1] + ev[2] * y[2] + ev[3] * y[3] + ev[4] * y[4] +
+                 L->uvv * vt + L->wvv * dv + L->ulv * load + L->c0v * n0;
+    double zlm = ez[0] * y[0] + ez[1] * y[1] + ez[2] * y[2] + ez[3] * y[3] + ez[4] * y[4] +
+                 L->uvz * vt + L->wvz * dv + L->ulz * load + L->c0z * n0;
+    double nm = n0, n1 = n0, vm = 0.0, v1 = 0.0;
+    int it, ok = 0;
+    for (it = 0; it < 8; it++) {
+        vm = vlm + L->cmv * nm + L->c1v * n1;
+        v1 = vl1 + c1mv * nm + c11v * n1;
+        double zm = zlm + L->cmz * nm + L->c1z * n1, z1 = zl1 + c1mz * nm + c11z * n1;
+        double amv, amz, a1v, a1z;
+        double fm = nm - bristle_nd(m, vm, zm, &amv, &amz);
+        double f1 = n1 - bristle_nd(m, v1, z1, &a1v, &a1z);
+        /* Jacobian of (fm, f1) in (nm, n1) */
+        double j11 = 1.0 - (amv * L->cmv + amz * L->cmz), j12 = -(amv * L->c1v + amz * L->c1z);
+        double j21 = -(a1v * c1mv + a1z * c1mz), j22 = 1.0 - (a1v * c11v + a1z * c11z);
+        double det = j11 * j22 - j12 * j21;
+        double dm = (fm * j22 - f1 * j12) / det, d1 = (j11 * f1 - j21 * fm) / det;
+        nm -= dm;
+        n1 -= d1;
+        /* quadratic convergence: what is left after a correction of 1e-4 is ~1e-8 */
+        double sc = LIN_TOL * (fabs(vl1) + fabs(vlm) + fabs(n1) + fabs(nm)) + 1e-30;
+        if (fabs(dm) <= sc && fabs(d1) <= sc) {
+            ok = 1;
+            break;
+        }
+    }
+    o->iters = it + 1;
+    if (!ok) {
+        return 0;
+    }
+    /* a reversal of v inside matters only where the step's slip, under max|N| h, does */
+    double nmax = fmax(fabs(n0), fmax(fabs(nm), fabs(n1)));
+    if (!(v0 * vm > 0.0 && vm * v1 > 0.0) && nmax * L->h > LIN_KINK_TOL * m->gmin) {
+        *kinked = 1;
+    }
+    double y1[5];
+    for (int i = 0; i < 5; i++) {
+        y1[i] = yl[i] + L->cm[i] * nm + L->c1[i] * n1;
+    }
+    if (!(fabs(y1[4]) < zthr * m->gmin)) {
+        return 0;
+    }
+    o->thp = y1[0];
+    o->wp = y1[1];
+    o->ths = y1[2];
+    o->ws = y1[3];
+    o->z = y1[4];
+    /* the step's mean friction torque from the rotor's momentum balance */
+    o->m = m->is * (y1[3] - y[3]) / L->h + load;
+    o->x = (y1[0] - y[0]) - (y1[2] - y[2]);
+    o->n0 = n0;
+    o->n1 = n1;
+    return isfinite(o->thp) && isfinite(o->wp) && isfinite(o->ths) && isfinite(o->ws) &&
+           isfinite(o->z);
+}
+
+/* one collocation step of F->h; where v reverses inside (and it matters), nsub of S->h */
+static int lin_step(const LinPar *m, const LinProp *F, const LinProp *S, int nsub,
+                    const double *y, double vt, double dv, double load, double zthr,
+                    StepOut *o)
+{
+    int kinked;
+    if (!lin_step1(m, F, y, vt, dv, load, zthr, o, &kinked)) {
+        return 0;
+    }
+    if (!kinked) {
+        return 1;
+    }
+    double yy[5];
+    memcpy(yy, y, sizeof(yy));
+    int iters = o->iters;
+    double n_start = o->n0;
+    for (int q = 0; q < nsub; q++) {
+        int k2;
+        if (!lin_step1(m, S, yy, vt + dv * q * S->h, dv, load, zthr, o, &k2)) {
+            return 0;
+        }
+        iters += o->iters;
+        yy[0] = o->thp;
+        yy[1] = o->wp;
+        yy[2] = o->ths;
+        yy[3] = o->ws;
+        yy[4] = o->z;
+    }
+    o->iters = iters;
+    o->n0 = n_start;
+    o->m = m->is * (yy[3] - y[3]) / F->h + load;
+    o->x = (yy[0] - y[0]) - (yy[2] - y[2]);
+    return 1;
+}
+
+static void lin_init(LinSet *ls, const LinPar *p, double h_ring, double h_stick, int s1_vel)
+{
+    ls->on = !s1_vel;
+    if (ls->on) {
+        lin_make_cached(&ls->lr, LIN_RING_FACTOR * h_ring, p);
+        lin_make_cached(&ls->lr_sub, LIN_RING_FACTOR * h_ring / LIN_NSUB, p);
+        lin_make_cached(&ls->lq, LIN_QUIET_FACTOR * h_stick, p);
+        lin_make_cached(&ls->lq_sub, LIN_QUIET_FACTOR * h_stick / LIN_QNSUB, p);
+    }
+}
+
+typedef struct {
+    int linstep, hits_end;
+    double h, tend;
+} LinTry;
+
+/*
+ * The exponential step of a loop iteration, if one applies (outlined: the stepping loop stays
+ * as small as without it).  quiet: the quiet-stick step of LIN_QUIET_FACTOR h_stick, else the
+ * plain quiet step's h; not quiet: the ring step (the caller checked |z|, |v| and the room).
+ */
+__attribute__((noinline)) static LinTry lin_try(const LinPar *lp, const LinSet *ls, int quiet,
+                                                const double *y, double vt, double dv,
+                                                double load, double t, double t1, double tend,
+                                                double h, int hits_end, double h_stick,
+                                                StepOut *o)
+{
+    LinTry r = {0, hits_end, h, tend};
+    double yc[5] = {y[0], y[1], y[2], y[3], y[4]};
+    if (quiet) {
+        if (!hits_end &&
+            lin_step(lp, &ls->lq, &ls->lq_sub, LIN_QNSUB, yc, vt, dv, load, LIN_QUIET_Z, o)) {
+            r.linstep = 2;
+        } else {
+            /* the plain quiet step */
+            r.h = h_stick;
+            r.hits_end = 0;
+            if (tend - t <= r.h * (1.0 + 1e-9)) {
+                r.h = tend - t;
+                r.hits_end = 1;
+            }
+        }
+    } else if (lin_step(lp, &ls->lr, &ls->lr_sub, LIN_NSUB, yc, vt, dv, load, LIN_Z, o)) {
+        /*
+         * stuck and ringing with the bristle well below g: one exponential step, not cut at
+         * sample times (it records them from inside)
+         */
+        r.linstep = 1;
+        r.h = ls->lr.h;
+        r.tend = t1;
+        r.hits_end = t1 - t <= r.h * (1.0 + 1e-9);
+    }
+    return r;
+}
+
 static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, Py_ssize_t n)
 {
     int flags = PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0);
@@ -455,7 +964,8 @@ static int get_buf(PyObject *obj, Py_buffer *b, int writable, const char *name, 
     return 0;
 }
 
-static int model_init(Model *m, const double *pr, const double *ctl)
+__attribute__((always_inline)) static inline int model_init(Model *m, const double *pr,
+                                                         const double *ctl)
 {
     double h_max = ctl[0], h_min = ctl[1], h_stick = ctl[2], eta = ctl[3];
     m->k = pr[0];
@@ -600,6 +1110,11 @@ static PyObject *integrate(PyObject *self, PyObject *args)
     }
     Prop pcur;
     pcur.h = -1.0;
+    /* the exponential steps (not with the velocity-dependent sigma1) */
+    LinPar lp;
+    lin_par(&lp, &m);
+    LinSet ls;
+    lin_init(&ls, &lp, m.h_ring, m.h_stick, m.s1_vel);
     /* displacement allowed to run backwards inside one step, relative to g */
     const double eps_rev = 0.05 * m.eta;
 
@@ -623,7 +1138,7 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             int quiet = fabs(y[4]) < 0.5 * m.gmin &&
                         stator_ringing(&m, y, vt, dv, mf) * m.h_stick < 0.01 * m.gmin &&
                         fabs(va) * m.h_stick < 0.05 * m.gmin;
-            double h = quiet ? m.h_stick : h_next;
+            double h = quiet ? (ls.on ? ls.lq.h : m.h_stick) : h_next;
             double tend = t1;
             /* a quiet step is not cut at sample times: it records them from inside */
             if (j < ns && st[j] < tend && !quiet) {
@@ -646,7 +1161,26 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             StepOut o;
             double dzs = 0.0, ab = 0.0, vb = 0.0;
             int crossed = 0;
-            for (int tries = 0;; tries++) {
+            /* 1: an exponential step while ringing, 2: one while quiet */
+            int linstep = 0;
+            if (ls.on && (quiet || (fabs(y[4]) < LIN_Z * m.gmin &&
+                                    fabs(va) * ls.lr.h < 2.0 * LIN_Z * m.gmin &&
+                                    t1 - t >= ls.lr.h * (1.0 - 1e-9)))) {
+                StepOut lo;
+                LinTry r = lin_try(&lp, &ls, quiet, y, vt, dv, load, t, t1, tend, h, hits_end,
+                                   m.h_stick, &lo);
+                linstep = r.linstep;
+                h = r.h;
+                tend = r.tend;
+                hits_end = r.hits_end;
+                if (linstep) {
+                    o = lo;
+                    s.newton += o.iters;
+                    vb = o.wp - o.ws;
+                    dzs = fabs(o.z - y[4]);
+                }
+            }
+            for (int tries = 0; !linstep; tries++) {
                 /* the floor first: at high preload nearly every step is at it */
                 const Prop *pp;
                 if (h == m.floor.h) {
@@ -757,11 +1291,12 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             if (err) {
                 break;
             }
-            if (quiet) {
+            if (quiet || linstep) {
                 /* y still holds the step's start */
                 double y1[5] = {o.thp, o.wp, o.ths, o.ws, o.z};
+                double zd[5] = {y[1] - y[3] - o.n0, o.wp - o.ws - o.n1, m.s0, m.s1, m.b};
                 record_inside(out, st, ns, &j, t, (hits_end ? tend : t + h) - t, y, y1, vt, dv,
-                              o.m);
+                              o.m, linstep ? zd : NULL);
             }
             double m_before = mf;
             {
@@ -884,7 +1419,59 @@ static PyObject *py_exp_neg(PyObject *self, PyObject *arg)
     return PyFloat_FromDouble(exp_neg(a));
 }
 
+/*
+ * lin_propagator(params, h) -> (E, uv, wv, ul, c0, cm, c1) of the exponential step of length h
+ * (row-major E), for a test against scipy.linalg.expm
+ */
+static PyObject *py_lin_propagator(PyObject *self, PyObject *args)
+{
+    PyObject *po;
+    double h;
+    if (!PyArg_ParseTuple(args, "Od", &po, &h)) {
+        return NULL;
+    }
+    if (!(h > 0.0)) {
+        PyErr_SetString(PyExc_ValueError, "lin_propagator needs h > 0");
+        return NULL;
+    }
+    Py_buffer pb;
+    if (get_buf(po, &pb, 0, "params", NPARAM) < 0) {
+        return NULL;
+    }
+    double ctl[NCONTROL] = {3e-6, 1e-9, 1e-5, 0.1, 1.0, 1e-7, 4e-4, 1e-6};
+    Model m;
+    int bad = model_init(&m, (const double *)pb.buf, ctl);
+    PyBuffer_Release(&pb);
+    if (bad) {
+        return NULL;
+    }
+    LinPar lp;
+    lin_par(&lp, &m);
+    LinProp L;
+    lin_make(&L, h, &lp);
+    const double *vs[7] = {L.E, L.uv, L.wv, L.ul, L.c0, L.cm, L.c1};
+    PyObject *r = PyTuple_New(7);
+    if (!r) {
+        return NULL;
+    }
+    for (int q = 0; q < 7; q++) {
+        int n = q == 0 ? 25 : 5;
+        PyObject *l = PyList_New(n);
+        if (!l) {
+            Py_DECREF(r);
+            return NULL;
+        }
+        for (int i = 0; i < n; i++) {
+            PyList_SET_ITEM(l, i, PyFloat_FromDouble(vs[q][i]));
+        }
+        PyTuple_SET_ITEM(r, q, l);
+    }
+    return r;
+}
+
 static PyMethodDef methods[] = {
+    {"lin_propagator", py_lin_propagator, METH_VARARGS,
+     "Matrices of the exponential step (E, uv, wv, ul, c0, cm, c1); for tests."},
     {"integrate", integrate, METH_VARARGS,
      "Advance the motor model over drive segments; see piezo_motor_ros.fast."},
     {"exp_neg", py_exp_neg, METH_O, "exp(-a) as the core computes it (a >= 0); for tests."},

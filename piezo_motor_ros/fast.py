@@ -19,6 +19,14 @@ of drive segments (thousands of steps), never once per step. The scheme:
   the relative displacement; this corrects the mean torque and its first moment, which shifts
   the rotor and stator positions (``second_order``; the sigma1 impulse sigma1 (z1 - z0) is
   exact either way);
+* where the bristle is well below its saturation g (stuck with stator and rotor ringing
+  together, ``|z| < 0.45 g``, or a quiet stick), the step is an exponential one instead: the
+  model is linear there but for the bristle's term ``|v| z / g(v)``, so the linear part is
+  propagated exactly (``exp(A h)`` and its phi functions, built once per parameter set) and
+  that term is taken quadratic in time through its values at the start, middle and end of
+  the step (a 2 x 2 Newton), with four (quiet: eight) substeps where the relative velocity
+  reverses inside; these steps are 3 ``ring_step`` long while ringing and 10 ``stick_step``
+  while quiet (not with the velocity-dependent sigma1);
 * step sizes adapt: the bristle may change by at most ``eta`` times T_c / sigma0 per step and
   the step-mean friction torque by at most ``torque_step`` from one step to the next (but
   these bounds never cut a step below ``bristle_step``), a step over which the relative
@@ -28,9 +36,9 @@ of drive segments (thousands of steps), never once per step. The scheme:
   ``stick_step``, and everything else (stator and rotor ringing, stuck or in partial slip) at
   most at ``ring_step``;
 * the step grid hits every drive breakpoint and every sample time exactly, except that a step
-  of a stuck rotor under a quiet stator records the samples inside it from the cubic Hermite
-  paths of its end states (the vibrometer's 8e5 samples a second would cut each such step in
-  eight).
+  of a stuck rotor under a quiet stator, and an exponential step, records the samples inside
+  it from the cubic Hermite paths of its end states (the vibrometer's 8e5 samples a second
+  would cut each such step in eight or more).
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
 measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for the figures,
@@ -64,7 +72,7 @@ DEFAULT_MAX_STEP = 3e-6
 DEFAULT_RING_STEP = 1e-6
 #: Smallest step [s], reached only inside velocity reversals.
 DEFAULT_MIN_STEP = 1e-9
-#: Step while stuck with a quiet stator [s].
+#: Step while stuck with a quiet stator [s] (the exponential quiet step is 10 of these).
 DEFAULT_STICK_STEP = 1e-5
 #: Largest change of the bristle deflection per step, as a fraction of T_c / sigma0.
 DEFAULT_ETA = 0.1

@@ -90,7 +90,7 @@ def test_near_symmetric_duties_of_fig10_step_like_the_reference(duty):
 
 
 @pytest.mark.xfail(strict=True, reason='known: the final angle of duty 98 % is 5.6e-6 rad (1.3 % '
-                   'of one duty-0 step), and the fast integrator is 1.1 % off it (6e-8 rad); '
+                   'of one duty-0 step), and the fast integrator is 0.97 % off it (5e-8 rad); '
                    '0.5 % needs ring_step 0.25 us (README, Fast integrator)')
 def test_final_angle_of_duty_98_percent_within_half_a_percent():
     ref, got = fig10_run(0.98)
@@ -187,6 +187,38 @@ def test_core_exponential_matches_math_exp():
         _stepper.exp_neg(-1.0)
 
 
+@pytest.mark.parametrize('changes', [{}, {'viscous': 1e-4}, {'i_rotor': 3e-12},
+                                     {'sigma1': 0.1, 'i_rotor': 1e-10}])
+@pytest.mark.parametrize('h', [7.5e-7, 3e-6, 1e-4])
+def test_exponential_step_matrices_match_scipy_expm(changes, h):
+    # the core's exp(A h) and phi-function products (scaling and squaring of the augmented
+    # 20 x 20 matrix, Taylor degree 18) against scipy's expm of the same matrix
+    scipy_linalg = pytest.importorskip('scipy.linalg')
+    from piezo_motor_ros import _stepper
+    p = MotorParams(**changes)
+    got = [np.array(v) for v in _stepper.lin_propagator(fast.pack_params(p), h)]
+    d, ip, i_s = p.sigma1 + p.viscous, p.i_stator, p.i_rotor
+    a = np.zeros((5, 5))
+    a[0, 1] = a[2, 3] = a[4, 1] = 1.0
+    a[4, 3] = -1.0
+    a[1] = [-p.k_theta / ip, -(p.c_theta + d) / ip, 0.0, d / ip, -p.sigma0 / ip]
+    a[3] = [0.0, d / i_s, 0.0, -d / i_s, p.sigma0 / i_s]
+    x = np.zeros((20, 20))
+    x[:5, :5] = a * h
+    for k in range(3):
+        x[5 * k:5 * k + 5, 5 * k + 5:5 * k + 10] = np.eye(5)
+    r = scipy_linalg.expm(x)
+    p1, p2, p3 = h * r[:5, 5:10], h * h * r[:5, 10:15], h ** 3 * r[:5, 15:20]
+    en = np.array([0.0, p.sigma1 / ip, 0.0, -p.sigma1 / i_s, -1.0])
+    q0, q1, q2 = p1 @ en, p2 @ en, 2.0 * p3 @ en
+    want = [r[:5, :5].ravel(), p1[:, 1] * p.delta / ip, p2[:, 1] * p.delta / ip, -p1[:, 3] / i_s,
+            q0 - 3.0 * q1 / h + 2.0 * q2 / h ** 2, 4.0 * q1 / h - 4.0 * q2 / h ** 2,
+            -q1 / h + 2.0 * q2 / h ** 2]
+    for name, g, w in zip(('E', 'uv', 'wv', 'ul', 'c0', 'cm', 'c1'), got, want):
+        # relative to the largest entry: the small ones are sums that cancel
+        assert np.max(np.abs(g - w)) <= 1e-7 * np.max(np.abs(w)), name
+
+
 def test_converges_to_reference_as_step_shrinks():
     # fixed steps (min = max) of the plain scheme: the error must fall with the step
     params = MotorParams()
@@ -222,14 +254,15 @@ def test_stable_with_steps_up_to_10_us(frequency, amplitude, fixed):
 
 def test_samples_inside_quiet_stick_do_not_cut_its_steps():
     # The vibrometer asks for the rotor angle 8e5 times a second. While the rotor sticks under
-    # a quiet stator (9 ms of each 10 ms period at 100 Hz) a step of 10 us records the samples
-    # inside it from its Hermite path instead of ending at each: 3 cycles sampled every 1.25 us
-    # took 26817 steps, now 8204 (measured), and the samples agree with the reference.
+    # a quiet stator (9 ms of each 10 ms period at 100 Hz) a step records the samples inside it
+    # from its Hermite path instead of ending at each: 3 cycles sampled every 1.25 us took
+    # 26817 steps, 8204 with 10 us quiet steps, 3510 with the exponential steps (100 us quiet,
+    # 3 us ringing; measured), and the samples agree with the reference.
     params = MotorParams()
     segments = sawtooth(480.0, 100.0, 3)
     times = np.arange(1, 24000) * 1.25e-6
     dense = fast.integrate(params, np.zeros(5), segments, times)
-    assert dense.stats['steps'] < 0.4 * times.size
+    assert dense.stats['steps'] < 0.2 * times.size
     starts = [7999, 15999, 23998]  # 0.01 s, 0.02 s and the last sample, 1.25 us before 0.03 s
     ref = reference.integrate(params, np.zeros(5), segments, times[starts])
     assert_allclose(dense.samples[starts, 1:6], ref.samples[:, 1:6], rtol=1e-3, atol=1e-9)
