@@ -23,8 +23,8 @@
  *     ringing, LIN_QUIET_FACTOR h_stick while quiet (see lin_step);
  *   - a step across which the relative velocity reverses is shortened to end near the reversal;
  *   - the step grid hits every segment boundary and every sample time exactly, except that a
- *     quiet step (stuck, quiet stator) and an exponential step record the samples inside them
- *     from their Hermite paths.
+ *     quiet step (stuck, quiet stator, plain or exponential) records the samples inside it
+ *     from its Hermite paths.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -485,12 +485,14 @@ static inline void record_samples(double *out, const double *st, Py_ssize_t ns, 
  * Measured on the five benchmark cases and Fig. 10's duty 2 %/98 % (12 cycles at 100 Hz, the
  * sensitive case), against the scheme without these steps: with LIN_Z 0.45 and 10 h_stick,
  * 100 Hz takes 49 % fewer steps, 1 kHz 21 %, friction x36 30 %, 4 and 10 kHz the same, every
- * benchmark error within 0.12 %; duty 2 % final -0.10 %, duty 98 % +0.97 %.  That case swings
+ * benchmark error within 0.12 %; duty 2 % final -0.10 %, duty 98 % +0.97 % (+1.03 % and 100 Hz
+ * 49 % -> 48 % with the quiet bound over 10 h_stick that a review asked for).  That case swings
  * with the step grid (ring_step 0.8-1.25 us: the step per cycle of the plain scheme spreads by
  * 13 % rms, of this one by 5 %).  The trapezoid in N instead of the quadratic made the step per
  * cycle 10-23 % too small at 2-3 us; LIN_Z 0.25 cuts fewer steps (1 kHz 18 %, x36 5 %) at a
- * similar spread; 5 us ring steps are biased (-10 %).  Samples inside these steps come from the
- * Hermite paths of the ends, the bristle's too (z' = v - N).
+ * similar spread; 5 us ring steps are biased (-10 %).  Samples inside a quiet one come from the
+ * Hermite paths of the ends, the bristle's too (z' = v - N); a ring step is not taken over a
+ * sample (inside it the cubic paths were 250 times less accurate than its ends).
  */
 /* ring steps of this many h_ring, where |z| < LIN_Z g at both ends */
 #define LIN_RING_FACTOR 3.0
@@ -1135,10 +1137,19 @@ static PyObject *integrate(PyObject *self, PyObject *args)
              * such steps had velocities 7 % of the stick velocity off (0.01: 1.7 %, 6 % more
              * steps at 100 Hz, every benchmark error the same; measured).
              */
-            int quiet = fabs(y[4]) < 0.5 * m.gmin &&
-                        stator_ringing(&m, y, vt, dv, mf) * m.h_stick < 0.01 * m.gmin &&
+            double ringing = fabs(y[4]) < 0.5 * m.gmin ? stator_ringing(&m, y, vt, dv, mf)
+                                                        : INFINITY;
+            int quiet = ringing * m.h_stick < 0.01 * m.gmin &&
                         fabs(va) * m.h_stick < 0.05 * m.gmin;
-            double h = quiet ? (ls.on ? ls.lq.h : m.h_stick) : h_next;
+            /*
+             * The exponential quiet step (10 h_stick) records the samples inside it from the
+             * same Hermite paths, so it takes the same bound over its own length: a stator
+             * that rings 0.01 g per h_stick moves 0.1 g over it, in three periods of the 33 kHz
+             * ringing, which no cubic follows.
+             */
+            int lin_quiet = quiet && ls.on && ringing * ls.lq.h < 0.01 * m.gmin &&
+                            fabs(va) * ls.lq.h < 0.05 * m.gmin;
+            double h = quiet ? (lin_quiet ? ls.lq.h : m.h_stick) : h_next;
             double tend = t1;
             /* a quiet step is not cut at sample times: it records them from inside */
             if (j < ns && st[j] < tend && !quiet) {
@@ -1163,12 +1174,19 @@ static PyObject *integrate(PyObject *self, PyObject *args)
             int crossed = 0;
             /* 1: an exponential step while ringing, 2: one while quiet */
             int linstep = 0;
-            if (ls.on && (quiet || (fabs(y[4]) < LIN_Z * m.gmin &&
-                                    fabs(va) * ls.lr.h < 2.0 * LIN_Z * m.gmin &&
-                                    t1 - t >= ls.lr.h * (1.0 - 1e-9)))) {
+            /*
+             * A ring step is cut at a sample inside it (a review measured the cubic Hermite
+             * paths of a 3 us ring step 250 times less accurate inside than at its ends, 1.5e-6
+             * rad on a light rotor's stator angle): where samples come closer than its length,
+             * the ringing is stepped as before.
+             */
+            if (lin_quiet || (ls.on && !quiet && fabs(y[4]) < LIN_Z * m.gmin &&
+                              fabs(va) * ls.lr.h < 2.0 * LIN_Z * m.gmin &&
+                              t1 - t >= ls.lr.h * (1.0 - 1e-9) &&
+                              (j >= ns || st[j] >= t + ls.lr.h * (1.0 - 1e-9)))) {
                 StepOut lo;
-                LinTry r = lin_try(&lp, &ls, quiet, y, vt, dv, load, t, t1, tend, h, hits_end,
-                                   m.h_stick, &lo);
+                LinTry r = lin_try(&lp, &ls, lin_quiet, y, vt, dv, load, t, t1, tend, h,
+                                   hits_end, m.h_stick, &lo);
                 linstep = r.linstep;
                 h = r.h;
                 tend = r.tend;

@@ -25,8 +25,10 @@ of drive segments (thousands of steps), never once per step. The scheme:
   propagated exactly (``exp(A h)`` and its phi functions, built once per parameter set) and
   that term is taken quadratic in time through its values at the start, middle and end of
   the step (a 2 x 2 Newton), with four (quiet: eight) substeps where the relative velocity
-  reverses inside; these steps are 3 ``ring_step`` long while ringing and 10 ``stick_step``
-  while quiet (not with the velocity-dependent sigma1);
+  reverses inside; these steps are 3 ``ring_step`` long while ringing (so longer than
+  ``max_step`` where that is below 3 µs: they are exact but for that term) and 10
+  ``stick_step`` while quiet, where the quiet bound then holds over their whole length (not
+  with the velocity-dependent sigma1);
 * step sizes adapt: the bristle may change by at most ``eta`` times T_c / sigma0 per step and
   the step-mean friction torque by at most ``torque_step`` from one step to the next (but
   these bounds never cut a step below ``bristle_step``), a step over which the relative
@@ -36,9 +38,9 @@ of drive segments (thousands of steps), never once per step. The scheme:
   ``stick_step``, and everything else (stator and rotor ringing, stuck or in partial slip) at
   most at ``ring_step``;
 * the step grid hits every drive breakpoint and every sample time exactly, except that a step
-  of a stuck rotor under a quiet stator, and an exponential step, records the samples inside
-  it from the cubic Hermite paths of its end states (the vibrometer's 8e5 samples a second
-  would cut each such step in eight or more).
+  of a stuck rotor under a quiet stator records the samples inside it from the cubic Hermite
+  paths of its end states (the vibrometer's 8e5 samples a second would cut each such step in
+  eight or more); an exponential ring step is not taken where a sample lies inside it.
 
 Accuracy against :mod:`piezo_motor_ros.reference` is tested in ``test/test_fast.py`` and
 measured in ``benchmarks/bench_integrator.py``; see README "Fast integrator" for the figures,
