@@ -287,6 +287,21 @@ def test_samples_inside_quiet_stick_do_not_cut_its_steps():
                     atol=0.01 * quasi_static)
 
 
+def test_samples_between_steps_of_a_ringing_light_rotor_match_the_reference():
+    # A light rotor rings with the stator, stuck, after each fall. The exponential ring steps
+    # (3 us) used to record the samples inside them from cubic paths of their ends: the
+    # stator angle came out 1.5e-6 rad off the reference (a review's script; 6e-9 rad at the
+    # steps' ends). A ring step is no longer taken over a sample.
+    params = MotorParams(i_rotor=3e-12)
+    segments = sawtooth(480.0, 1000.0, 3)
+    times = np.arange(1, 80) * 3.71e-5 + 1.1e-7
+    ref = reference.integrate(params, np.zeros(5), segments, times)
+    res = fast.integrate(params, np.zeros(5), segments, times)
+    assert_allclose(res.samples[:, 1], ref.samples[:, 1], rtol=0.0, atol=3e-8)
+    assert_allclose(res.samples[:, COL_THETA_S], ref.samples[:, COL_THETA_S], rtol=0.0,
+                    atol=3e-8)
+
+
 def test_batches_step_like_one_call():
     params = MotorParams()
     whole = MotorModel(params)
