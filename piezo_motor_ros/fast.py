@@ -298,7 +298,9 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
         Final state, samples (columns of :data:`integration.SAMPLE_COLUMNS`) and ``stats``
         (``steps``, ``newton_iterations``, ``rejected_steps``, ``reversals``,
         ``stuck_ramp_time`` and ``ramp_time`` [s], ``friction_torque`` [N·m] and ``next_step``
-        [s] at the end, ``wall_time`` [s], ``backend``).
+        [s] at the end, ``wall_time`` [s], ``backend``). ``reversals`` counts the plain steps
+        across which the relative velocity reverses, not the reversals inside exponential
+        steps.
 
     Raises
     ------
