@@ -16,7 +16,8 @@
  *   - step sizes adapt: fine steps where the bristle moves (velocity reversals) or the friction
  *     torque changes fast (torque_step), steps of at most h_ring while stator and rotor ring
  *     (stuck or in partial slip), coarse steps (h_max) in deep slip, long steps while stuck
- *     and the stator is quiet;
+ *     and the stator is quiet; where the Stribeck drop is large against g_min, the change of
+ *     g(v) per step is bounded too (STRIBECK_STEP);
  *   - where the bristle is well below g (stuck and ringing, or a quiet stick) the model is nearly
  *     linear and is propagated by exponential collocation steps (exact for the linear part, the
  *     bristle's nonlinear term |v| z / g quadratic in time): LIN_RING_FACTOR h_ring while
@@ -70,6 +71,9 @@ typedef struct {
         inv_gmin;
     /* stepping controls */
     double h_max, h_min, h_stick, eta, h_bristle, torque_step, mu, h_ring;
+    /* largest change of g(v) per step, and whether that bound is on (see STRIBECK_STEP) */
+    double g_allow;
+    int g_bound;
     int order2;
     /* propagators of the step lengths that recur: h_max, h_stick, h_ring, the bristle floor */
     Prop pmax, stick, ring, floor;
@@ -389,6 +393,23 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
 #define DEEP_SLIP 10.0
 /* bristle within this fraction of its steady state counts as saturated */
 #define SATURATED 1e-3
+/*
+ * Largest change of g(v) across one step, in g_min: each step holds g at one velocity, and
+ * where the Stribeck drop (T_s - T_c) / sigma0 is large against g_min the friction's fall with
+ * velocity can sustain the stator's ringing after a fall (a self-excited oscillation whose
+ * amplitude, and with it the rotor's drift, depends on how each crossing of the Stribeck range
+ * is resolved).  The bound is STRIBECK_STEP g_min, and STRIBECK_SCALE g_min^2 / drop where that
+ * is smaller; it is off where the whole drop is below it (Table 2: 0.18 g_min, so no change).
+ * Unlike the bristle and torque bounds it is not floored at h_bristle: a strong drop is crossed
+ * in less than the floor.  Measured (480 Vpp, 100 Hz, 2 cycles, t_static 6e-4, t_coulomb 1e-4,
+ * stribeck_velocity 2; the rotor drifts back by 6.27e-4 rad in cycle 2 of the reference): without
+ * the bound the fast integrator ended 1.04e-3 rad off (166 % of that drift), with 0.1 g_min
+ * 6.25e-5 (10 %), with these constants 2.01e-5 (3.2 %) in 284901 steps instead of 48300;
+ * the same drop over a narrow Stribeck range (stribeck_velocity 0.2) was right without it.
+ */
+#define STRIBECK_STEP 0.2
+#define STRIBECK_SCALE 0.25
+
 static inline double dz_allowed(const Model *m, double z0, double z1)
 {
     double r = (fabs(z0) > fabs(z1) ? fabs(z0) : fabs(z1)) * m->inv_gmin;
@@ -1029,6 +1050,14 @@ __attribute__((always_inline)) static inline int model_init(Model *m, const doub
     }
     m->mu = m->ip * m->is / (m->ip + m->is);
     m->inv_mu = 1.0 / m->mu;
+    {
+        double drop = fabs(m->gdelta);
+        m->g_allow = STRIBECK_STEP * m->gmin;
+        if (drop > 0.0 && STRIBECK_SCALE * m->gmin / drop < STRIBECK_STEP) {
+            m->g_allow = STRIBECK_SCALE * m->gmin * m->gmin / drop;
+        }
+        m->g_bound = drop > m->g_allow;
+    }
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);
     prop_make(&m->ring, m->h_ring, m);
@@ -1288,9 +1317,14 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                  * over a path that is monotone to within that sliver.
                  */
                 double x_new = 0.5 * vopp * (1.0 - fc) * h, x_old = 0.5 * fabs(va) * fc * h;
+                double dgs = m.g_bound ? fabs(g_of(&m, va) - g_of(&m, vb)) : 0.0;
                 if (crossed && relevant && x_new > eps_rev * m.gmin && x_old > eps_rev * m.gmin) {
                     /* land on the reversal instead of stepping over it */
                     h = fc * h;
+                } else if (dgs > m.g_allow) {
+                    /* g(v) changes too much across the step (a strong Stribeck drop) */
+                    double f = 0.8 * m.g_allow / dgs;
+                    h *= f < 0.1 ? 0.1 : f;
                 } else if (dzs > dz_allowed(&m, y[4], o.z) && h > m.h_bristle * (1.0 + 1e-9)) {
                     double f = 0.8 * sqrt(dz_allowed(&m, y[4], o.z) / dzs);
                     h *= f < 0.1 ? 0.1 : f;
@@ -1354,6 +1388,13 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
                 if (f * h < m.h_bristle) {
                     f = m.h_bristle / h;
+                }
+                if (m.g_bound) {
+                    /* not floored: see STRIBECK_STEP */
+                    double dg = fabs(g_of(&m, va) - g_of(&m, vb));
+                    if (dg * f > 0.8 * m.g_allow) {
+                        f = 0.8 * m.g_allow / dg;
+                    }
                 }
                 if (f > GROWTH) {
                     f = GROWTH;

@@ -36,7 +36,10 @@ of drive segments (thousands of steps), never once per step. The scheme:
   reversal (unless it starts within a sliver of the reversal, which it then steps over), deep
   slip with a saturated bristle runs at ``max_step``, a stuck rotor under a quiet stator at
   ``stick_step``, and everything else (stator and rotor ringing, stuck or in partial slip) at
-  most at ``ring_step``;
+  most at ``ring_step``; where the Stribeck drop (T_s - T_c) / sigma0 exceeds 0.2 T_c / sigma0
+  (not with Table 2's 0.18), the change of g(v) across a step is bounded as well, below
+  ``bristle_step`` if need be: a strong drop can keep the stator ringing after a fall, and
+  the rotor's drift then depends on how each crossing of the Stribeck range is resolved;
 * the step grid hits every drive breakpoint and every sample time exactly, except that a step
   of a stuck rotor under a quiet stator records the samples inside it from the cubic Hermite
   paths of its end states (the vibrometer's 8e5 samples a second would cut each such step in

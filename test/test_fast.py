@@ -302,6 +302,23 @@ def test_samples_between_steps_of_a_ringing_light_rotor_match_the_reference():
                     atol=3e-8)
 
 
+def test_strong_stribeck_drop_drift_after_a_fall_matches_the_reference():
+    # Friction falling from 6e-4 to 1e-4 N·m over a 2 rad/s Stribeck range keeps the stator
+    # ringing through the rise after a fall (a self-excited oscillation), and the rotor drifts
+    # back by 6.3e-4 rad in the second cycle of the reference. Each plain step holds g(v) at
+    # one velocity, and without a bound on its change per step the fast integrator drifted
+    # the wrong way: 1.04e-3 rad off at 20 ms (STRIBECK_STEP in the core).
+    params = MotorParams(t_static=6e-4, t_coulomb=1e-4, stribeck_velocity=2.0)
+    segments = sawtooth(480.0, 100.0, 2)
+    times = np.linspace(0.001, 0.02, 20)
+    ref = reference.integrate(params, np.zeros(5), segments, times).samples[:, COL_THETA_S]
+    res = fast.integrate(params, np.zeros(5), segments, times).samples[:, COL_THETA_S]
+    drift = ref[-1] - ref[9]
+    assert drift < -5e-4
+    # 3.2 % of the drift measured with the bound's constants (10 % with a bound of 0.1 g_min)
+    assert_allclose(res, ref, rtol=0.0, atol=0.05 * abs(drift))
+
+
 def test_batches_step_like_one_call():
     params = MotorParams()
     whole = MotorModel(params)
