@@ -394,21 +394,25 @@ static int take_step(const Model *m, const Prop *p, const double *y, double vt, 
 /* bristle within this fraction of its steady state counts as saturated */
 #define SATURATED 1e-3
 /*
- * Largest change of g(v) across one step, in g_min: each step holds g at one velocity, and
- * where the Stribeck drop (T_s - T_c) / sigma0 is large against g_min the friction's fall with
- * velocity can sustain the stator's ringing after a fall (a self-excited oscillation whose
- * amplitude, and with it the rotor's drift, depends on how each crossing of the Stribeck range
- * is resolved).  The bound is STRIBECK_STEP g_min, and STRIBECK_SCALE g_min^2 / drop where that
- * is smaller; it is off where the whole drop is below it (Table 2: 0.18 g_min, so no change).
- * Unlike the bristle and torque bounds it is not floored at h_bristle: a strong drop is crossed
- * in less than the floor.  Measured (480 Vpp, 100 Hz, 2 cycles, t_static 6e-4, t_coulomb 1e-4,
- * stribeck_velocity 2; the rotor drifts back by 6.27e-4 rad in cycle 2 of the reference): without
- * the bound the fast integrator ended 1.04e-3 rad off (166 % of that drift), with 0.1 g_min
- * 6.25e-5 (10 %), with these constants 2.01e-5 (3.2 %) in 284901 steps instead of 48300;
- * the same drop over a narrow Stribeck range (stribeck_velocity 0.2) was right without it.
+ * Largest change of g(v) across one step, in g_min: each step holds g at one velocity, which
+ * misplaces the friction's fall with velocity where the Stribeck drop (T_s - T_c) / sigma0 is
+ * large against g_min.  The bound is STRIBECK_STEP g_min, and STRIBECK_SCALE g_min^2 / drop
+ * where that is smaller; it is off where the drop is below STRIBECK_OFF g_min (Table 2: 0.18,
+ * so no change there).  Unlike the bristle and torque bounds it is not floored at h_bristle: a
+ * strong drop is crossed in less than the floor.  Measured: (a) 480 Vpp, 100 Hz, 2 cycles,
+ * t_static 6e-4, t_coulomb 1e-4, stribeck_velocity 2, where the drop keeps the stator ringing
+ * through the rise after a fall and the rotor drifts back by 6.27e-4 rad in cycle 2 of the
+ * reference: without the bound 1.04e-3 rad off at 20 ms (166 % of that drift), with 0.1 g_min
+ * 6.25e-5 (10 %), with these constants 2.10e-5 (3.3 %) in 284903 steps instead of 48300;
+ * (b) benchmarks/accuracy_sweep.py, 140 random parameter sets around Table 2 (seeds 0-139):
+ * runs more than 0.5 % of their largest rotor angle off the reference: 17 (worst 43 %) without
+ * the bound, 11 (worst 77 %) with 0.2 g_min, 5 (worst 1.4 %) with these constants and the
+ * ring_step default of fast.py scaled by the damper time; 1.67e6, 1.95e6 and 2.72e6 steps in
+ * all (those of Table 2 unchanged).  Tuned on 140 other seeds (20, 15 and 7 such runs).
  */
-#define STRIBECK_STEP 0.2
+#define STRIBECK_STEP 0.05
 #define STRIBECK_SCALE 0.25
+#define STRIBECK_OFF 0.2
 
 static inline double dz_allowed(const Model *m, double z0, double z1)
 {
@@ -1056,7 +1060,7 @@ __attribute__((always_inline)) static inline int model_init(Model *m, const doub
         if (drop > 0.0 && STRIBECK_SCALE * m->gmin / drop < STRIBECK_STEP) {
             m->g_allow = STRIBECK_SCALE * m->gmin * m->gmin / drop;
         }
-        m->g_bound = drop > m->g_allow;
+        m->g_bound = drop > STRIBECK_OFF * m->gmin;
     }
     prop_make(&m->pmax, h_max, m);
     prop_make(&m->stick, h_stick, m);

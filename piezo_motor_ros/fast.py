@@ -75,6 +75,13 @@ DEFAULT_MAX_STEP = 3e-6
 #: and -0.002 %. 1 µs costs 23 % more steps at 1 kHz and 16 % at 100 Hz; on the duty-2 % run
 #: 1 µs takes 20676 steps, 0.5 µs 28790 and 0.25 µs 45536.
 DEFAULT_RING_STEP = 1e-6
+#: The default ``ring_step`` is at most this many :func:`damper_time` (Table 2: 5.9, so 1 µs),
+#: as the bristle floor is at most 0.6 of them: a light rotor or a stiff damper rings faster.
+#: Measured on random parameter sets around Table 2 against the reference: a light rotor with
+#: viscous friction (i_rotor 1.893e-9 kg·m², viscous 2.544e-5 N·m·s/rad, damper time 1.16e-7 s;
+#: 316 Vpp, 2.8 kHz, duty 1, 28 cycles; test_fast.py) ended 1.71 % of its largest angle off with
+#: 1 µs, 0.93 % with this default (7.0e-7 s).
+RING_STEP_PER_DAMPER_TIME = 6.0
 #: Smallest step [s], reached only inside velocity reversals.
 DEFAULT_MIN_STEP = 1e-9
 #: Step while stuck with a quiet stator [s] (the exponential quiet step is 10 of these).
@@ -212,8 +219,8 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
     Parameters
     ----------
     params : MotorParams
-        Model parameters (the defaults of ``bristle_step`` and ``min_step`` scale with
-        :func:`damper_time`).
+        Model parameters (the defaults of ``bristle_step``, ``ring_step`` and ``min_step``
+        scale with :func:`damper_time`).
     max_step, min_step, stick_step, eta, bristle_step, torque_step, ring_step
         As in :func:`integrate`; None takes the default.
 
@@ -246,7 +253,8 @@ def step_controls(params, max_step=DEFAULT_MAX_STEP, min_step=None,
                          f'{SHORTEST_STEP:g} s and <= max_step = {max_step!r} s')
     # the defaults follow the other bounds (a max_step below them caps them)
     bristle_step = _step_between('bristle_step', bristle_step, floor, min_step, max_step)
-    ring_step = _step_between('ring_step', ring_step, DEFAULT_RING_STEP, min_step, max_step)
+    ring_default = min(DEFAULT_RING_STEP, RING_STEP_PER_DAMPER_TIME * damper_time(params))
+    ring_step = _step_between('ring_step', ring_step, ring_default, min_step, max_step)
     return {'max_step': max_step, 'min_step': min_step, 'stick_step': stick_step, 'eta': eta,
             'bristle_step': bristle_step, 'torque_step': torque_step, 'ring_step': ring_step}
 
@@ -290,7 +298,8 @@ def integrate(params, state, segments, sample_times, load_torque=0.0, *,
         (> 0).
     ring_step : float, optional
         Largest step outside deep slip [s], in [min_step, max_step]. Default:
-        :data:`DEFAULT_RING_STEP`, limited to [min_step, max_step].
+        :data:`DEFAULT_RING_STEP`, or :data:`RING_STEP_PER_DAMPER_TIME` damper times where that
+        is shorter, limited to [min_step, max_step].
     hint : dict, optional
         ``stats`` of the previous batch of the same run; carries the friction torque and the
         step size across batch boundaries so that a run split into batches steps alike.

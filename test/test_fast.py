@@ -315,8 +315,35 @@ def test_strong_stribeck_drop_drift_after_a_fall_matches_the_reference():
     res = fast.integrate(params, np.zeros(5), segments, times).samples[:, COL_THETA_S]
     drift = ref[-1] - ref[9]
     assert drift < -5e-4
-    # 3.2 % of the drift measured with the bound's constants (10 % with a bound of 0.1 g_min)
+    # 3.3 % of the drift measured with the bound's constants (10 % with a bound of 0.1 g_min)
     assert_allclose(res, ref, rtol=0.0, atol=0.05 * abs(drift))
+
+
+# Found by runs of random parameter sets around Table 2 against the reference; the error is
+# given against the run's largest rotor angle (the net motion of a near-symmetric drive is
+# small). Measured: a moderate Stribeck drop (1.27 T_c over 1 rad/s) under a duty-0.7 drive
+# 10.3 % off with the Stribeck bound of 0.2 g_min, 25.1 % without it, 0.30 % with 0.05 g_min;
+# a light rotor with viscous friction 1.71 % off with ring_step 1 µs, 0.93 % with the default
+# scaled by the damper time.
+RANDOM_CASES = {
+    'stribeck drop': ({'k_theta': 601.6, 'i_rotor': 1.291e-08, 't_coulomb': 1.712e-4,
+                       't_static': 3.891e-4, 'stribeck_velocity': 1.041, 'sigma0': 144.5,
+                       'sigma1': 3.671e-3}, 479.0, 1787.7, 0.7, 18, 0.01),
+    'light rotor': ({'k_theta': 253.9, 'i_rotor': 1.893e-09, 't_coulomb': 3.362e-4,
+                     't_static': 7.31e-4, 'stribeck_velocity': 0.06937, 'sigma0': 211.9,
+                     'sigma1': 9.26e-3, 'viscous': 2.544e-05}, 316.0, 2804.0, 1.0, 28, 0.012),
+}
+
+
+@pytest.mark.parametrize('case', sorted(RANDOM_CASES))
+def test_random_parameter_sets_found_off_match_the_reference(case):
+    kw, amplitude, frequency, duty, cycles, tolerance = RANDOM_CASES[case]
+    params = MotorParams(**kw)
+    segments = sawtooth(amplitude, frequency, cycles, duty)
+    times = np.minimum(np.linspace(1, 20, 20) * cycles / frequency / 20, segments[-1, 1])
+    ref = reference.integrate(params, np.zeros(5), segments, times).samples[:, COL_THETA_S]
+    res = fast.integrate(params, np.zeros(5), segments, times).samples[:, COL_THETA_S]
+    assert_allclose(res, ref, rtol=0.0, atol=tolerance * np.abs(ref).max())
 
 
 def test_batches_step_like_one_call():
