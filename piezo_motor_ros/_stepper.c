@@ -1203,7 +1203,8 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 continue;
             }
             StepOut o;
-            double dzs = 0.0, ab = 0.0, vb = 0.0;
+            /* dgs: the change of g(v) over the step (only where the Stribeck bound is on) */
+            double dzs = 0.0, ab = 0.0, vb = 0.0, dgs = 0.0;
             int crossed = 0;
             /* 1: an exponential step while ringing, 2: one while quiet */
             int linstep = 0;
@@ -1229,6 +1230,7 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                     s.newton += o.iters;
                     vb = o.wp - o.ws;
                     dzs = fabs(o.z - y[4]);
+                    dgs = m.g_bound ? fabs(g_of(&m, va) - g_of(&m, vb)) : 0.0;
                 }
             }
             for (int tries = 0; !linstep; tries++) {
@@ -1311,6 +1313,7 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 }
                 int relevant = fabs(y[4]) > 0.5 * m.gmin || fabs(o.z) > 0.5 * m.gmin;
                 dzs = fabs(o.z - y[4]);
+                dgs = m.g_bound ? fabs(g_of(&m, va) - g_of(&m, vb)) : 0.0;
                 if (tries > 60 || h <= m.h_min * (1.0 + 1e-9)) {
                     break;
                 }
@@ -1321,7 +1324,6 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                  * over a path that is monotone to within that sliver.
                  */
                 double x_new = 0.5 * vopp * (1.0 - fc) * h, x_old = 0.5 * fabs(va) * fc * h;
-                double dgs = m.g_bound ? fabs(g_of(&m, va) - g_of(&m, vb)) : 0.0;
                 if (crossed && relevant && x_new > eps_rev * m.gmin && x_old > eps_rev * m.gmin) {
                     /* land on the reversal instead of stepping over it */
                     h = fc * h;
@@ -1393,12 +1395,9 @@ static PyObject *integrate(PyObject *self, PyObject *args)
                 if (f * h < m.h_bristle) {
                     f = m.h_bristle / h;
                 }
-                if (m.g_bound) {
+                if (dgs * f > 0.8 * m.g_allow) {
                     /* not floored: see STRIBECK_STEP */
-                    double dg = fabs(g_of(&m, va) - g_of(&m, vb));
-                    if (dg * f > 0.8 * m.g_allow) {
-                        f = 0.8 * m.g_allow / dg;
-                    }
+                    f = 0.8 * m.g_allow / dgs;
                 }
                 if (f > GROWTH) {
                     f = GROWTH;
