@@ -6,6 +6,7 @@ angle. The reference is scipy LSODA at rtol 1e-10 (itself checked against Radau 
 test_reference.py), so a difference is the fast scheme's error.
 """
 
+from decimal import Decimal, localcontext
 import math
 import re
 
@@ -187,36 +188,94 @@ def test_core_exponential_matches_math_exp():
         _stepper.exp_neg(-1.0)
 
 
+def _matmul_decimal(a, b):
+    cols = list(zip(*b))
+    return [[sum((x * y for x, y in zip(row, col) if x and y), Decimal(0)) for col in cols]
+            for row in a]
+
+
+def _expm_decimal(x, digits):
+    # exp(x) by scaling and squaring with a Taylor series summed until its terms fall below
+    # 10**-digits, in `digits`-digit decimal arithmetic: slow (~0.1 s for 20 x 20) but accurate
+    # far beyond double precision, so the core's rounding is what a comparison measures
+    n = len(x)
+    squarings = 0
+    norm = max(sum(abs(v) for v in row) for row in x)
+    while norm > Decimal('0.5'):
+        norm /= 2
+        squarings += 1
+    scaled = [[v / Decimal(2) ** squarings for v in row] for row in x]
+    result = term = [[Decimal(int(i == j)) for j in range(n)] for i in range(n)]
+    k = 0
+    while max(abs(v) for row in term for v in row) >= Decimal(10) ** -digits:
+        k += 1
+        term = [[v / k for v in row] for row in _matmul_decimal(term, scaled)]
+        result = [[r + t for r, t in zip(rr, tr)] for rr, tr in zip(result, term)]
+    for _ in range(squarings):
+        result = _matmul_decimal(result, result)
+    return result
+
+
+def _exponential_step_matrices_decimal(p, h, digits=50):
+    # what _stepper.lin_propagator returns (E, uv, wv, ul, c0, cm, c1), from the augmented
+    # 20 x 20 matrix [[A h, I, 0, 0], [0, 0, I, 0], [0, 0, 0, I], [0, 0, 0, 0]] whose first block
+    # row is (exp(A h), phi1, phi2, phi3), all in decimal arithmetic
+    with localcontext() as ctx:
+        ctx.prec = digits
+        d = Decimal(p.sigma1) + Decimal(p.viscous)
+        ip, i_s, hd = Decimal(p.i_stator), Decimal(p.i_rotor), Decimal(h)
+        zero, one = Decimal(0), Decimal(1)
+        a = [[zero, one, zero, zero, zero],
+             [-Decimal(p.k_theta) / ip, -(Decimal(p.c_theta) + d) / ip, zero, d / ip,
+              -Decimal(p.sigma0) / ip],
+             [zero, zero, zero, one, zero],
+             [zero, d / i_s, zero, -d / i_s, Decimal(p.sigma0) / i_s],
+             [zero, one, zero, -one, zero]]
+        x = [[zero] * 20 for _ in range(20)]
+        for i in range(5):
+            x[i][:5] = [v * hd for v in a[i]]
+            for k in range(3):
+                x[5 * k + i][5 * k + 5 + i] = one
+        r = _expm_decimal(x, digits)
+        # the bristle's nonlinear term N enters as -N on z, and through sigma1 (dz/dt) on both
+        # bodies
+        en = [zero, Decimal(p.sigma1) / ip, zero, -Decimal(p.sigma1) / i_s, -one]
+        out = {name: [] for name in ('E', 'uv', 'wv', 'ul', 'c0', 'cm', 'c1')}
+        for i in range(5):
+            q0 = hd * sum(v * e for v, e in zip(r[i][5:10], en))
+            q1 = hd ** 2 * sum(v * e for v, e in zip(r[i][10:15], en))
+            q2 = 2 * hd ** 3 * sum(v * e for v, e in zip(r[i][15:20], en))
+            out['E'].extend(r[i][:5])
+            out['uv'].append(hd * r[i][6] * Decimal(p.delta) / ip)
+            out['wv'].append(hd ** 2 * r[i][11] * Decimal(p.delta) / ip)
+            out['ul'].append(-hd * r[i][8] / i_s)
+            # N quadratic in time through its values at 0, h/2 and h (Lagrange basis)
+            out['c0'].append(q0 - 3 * q1 / hd + 2 * q2 / hd ** 2)
+            out['cm'].append(4 * q1 / hd - 4 * q2 / hd ** 2)
+            out['c1'].append(-q1 / hd + 2 * q2 / hd ** 2)
+        return {name: np.array([float(v) for v in values]) for name, values in out.items()}
+
+
 @pytest.mark.parametrize('changes', [{}, {'viscous': 1e-4}, {'i_rotor': 3e-12},
                                      {'sigma1': 0.1, 'i_rotor': 1e-10}])
 @pytest.mark.parametrize('h', [7.5e-7, 3e-6, 1e-4])
-def test_exponential_step_matrices_match_scipy_expm(changes, h):
-    # the core's exp(A h) and phi-function products (scaling and squaring of the augmented
-    # 20 x 20 matrix, Taylor degree 18) against scipy's expm of the same matrix
-    scipy_linalg = pytest.importorskip('scipy.linalg')
+def test_exponential_step_matrices_match_a_50_digit_computation(changes, h):
+    # The core's exp(A h) and phi-function products (scaling and squaring of the augmented
+    # 20 x 20 matrix in double precision, Taylor degree 18) against the same quantities in
+    # 50-digit arithmetic. Not scipy's expm: it is accurate only relative to the matrix's
+    # largest entries, and c0, cm, c1 are differences of phi products that cancel; with
+    # i_rotor 3e-12 at 1e-4 s its cm was 1.09e-7 off the 50-digit value on an AVX-512 Xeon
+    # (within 1e-7 on the AMD EPYC before), where the core's was 6.7e-11 off. Measured worst
+    # over these 12 cases: 1.1e-10 of the largest entry (sigma1 0.1, i_rotor 1e-10, 1e-4 s),
+    # so 1e-9 leaves a factor 9 for another machine's rounding.
     from piezo_motor_ros import _stepper
     p = MotorParams(**changes)
     got = [np.array(v) for v in _stepper.lin_propagator(fast.pack_params(p), h)]
-    d, ip, i_s = p.sigma1 + p.viscous, p.i_stator, p.i_rotor
-    a = np.zeros((5, 5))
-    a[0, 1] = a[2, 3] = a[4, 1] = 1.0
-    a[4, 3] = -1.0
-    a[1] = [-p.k_theta / ip, -(p.c_theta + d) / ip, 0.0, d / ip, -p.sigma0 / ip]
-    a[3] = [0.0, d / i_s, 0.0, -d / i_s, p.sigma0 / i_s]
-    x = np.zeros((20, 20))
-    x[:5, :5] = a * h
-    for k in range(3):
-        x[5 * k:5 * k + 5, 5 * k + 5:5 * k + 10] = np.eye(5)
-    r = scipy_linalg.expm(x)
-    p1, p2, p3 = h * r[:5, 5:10], h * h * r[:5, 10:15], h ** 3 * r[:5, 15:20]
-    en = np.array([0.0, p.sigma1 / ip, 0.0, -p.sigma1 / i_s, -1.0])
-    q0, q1, q2 = p1 @ en, p2 @ en, 2.0 * p3 @ en
-    want = [r[:5, :5].ravel(), p1[:, 1] * p.delta / ip, p2[:, 1] * p.delta / ip, -p1[:, 3] / i_s,
-            q0 - 3.0 * q1 / h + 2.0 * q2 / h ** 2, 4.0 * q1 / h - 4.0 * q2 / h ** 2,
-            -q1 / h + 2.0 * q2 / h ** 2]
-    for name, g, w in zip(('E', 'uv', 'wv', 'ul', 'c0', 'cm', 'c1'), got, want):
+    want = _exponential_step_matrices_decimal(p, h)
+    for name, g in zip(('E', 'uv', 'wv', 'ul', 'c0', 'cm', 'c1'), got):
         # relative to the largest entry: the small ones are sums that cancel
-        assert np.max(np.abs(g - w)) <= 1e-7 * np.max(np.abs(w)), name
+        w = want[name]
+        assert np.max(np.abs(g - w)) <= 1e-9 * np.max(np.abs(w)), name
 
 
 def test_converges_to_reference_as_step_shrinks():
