@@ -72,6 +72,16 @@ def test_param_override_and_reference_integrator(capsys):
     # Stribeck bound, and -1.41..+0.56 % with its first version); on this command's grid it is
     # -0.76 % off (the 0.5 % this test asked before held by the luck of the grid: -0.09 %).
     assert_allclose(fast['final_angle_rad'], ref['final_angle_rad'], rtol=0.01)
+    # the overrides reached the reference, and it is the reference that ran: the library's
+    # reference on the same parameters and grid gives the same number, its fast integrator not
+    params = MotorParams(sigma1_velocity_dependent=True, t_coulomb=2.0e-4)
+    command = DriveCommand(480.0, 1000.0, 0.0, 1, 2)
+    times = _sample_times(0.002, command)
+    lib_ref = experiments.run(command, 0.002, times, params, 'reference')
+    lib_fast = experiments.run(command, 0.002, times, params, 'fast')
+    assert ref['final_angle_rad'] == lib_ref.final_angle
+    assert fast['final_angle_rad'] == lib_fast.final_angle
+    assert abs(lib_fast.final_angle - lib_ref.final_angle) > 1e-3 * abs(lib_ref.final_angle)
 
 
 def read_csv(path):
