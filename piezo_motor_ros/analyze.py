@@ -30,7 +30,7 @@ from matplotlib.figure import Figure
 import numpy as np
 
 from piezo_motor_ros.drive import DriveCommand, DriveError
-from piezo_motor_ros.model import DEFAULT_SLEW_RATE
+from piezo_motor_ros.model import checked_load_torque, DEFAULT_SLEW_RATE
 from piezo_motor_ros.node_params import load_sim_node_params
 from piezo_motor_ros.params import default_params, MotorParams, ParameterError
 
@@ -463,7 +463,7 @@ def timeline(data, params, max_frequency=20000.0, override=None):
 
     Unstamped commands (``drive``, ``load_torque``) are placed in simulated time through the
     joint states' bag timestamps (the recorder's clock) and header stamps (simulated time).
-    Invalid drive commands, which the node rejects, are left out.
+    Invalid drive commands and load torques, which the node rejects, are left out.
 
     Parameters
     ----------
@@ -479,8 +479,8 @@ def timeline(data, params, max_frequency=20000.0, override=None):
     Returns
     -------
     tuple
-        ``(segments, rejected)``: list of :class:`Segment` and the number of invalid drive
-        messages.
+        ``(segments, rejected)``: list of :class:`Segment` and ``{'drive': n, 'load_torque':
+        m}``, the numbers of invalid messages on each topic.
 
     """
     t0 = data.t0_ns
@@ -494,7 +494,7 @@ def timeline(data, params, max_frequency=20000.0, override=None):
 
     start_drive, start_load, node_params = _startup_settings(data.custom_data, data.namespace)
     events = []
-    rejected = 0
+    rejected = {'drive': 0, 'load_torque': 0}
     first_cmd = _to_command(start_drive, params, max_frequency) if start_drive else None
     if not node_params:
         # a bag of `ros2 bag record` has no start-up parameters: the node's diagnostics tell
@@ -506,12 +506,14 @@ def timeline(data, params, max_frequency=20000.0, override=None):
         for log_ns, values in data.drive:
             cmd = _to_command(values, params, max_frequency)
             if cmd is None:
-                rejected += 1
+                rejected['drive'] += 1
                 continue
             events.append((sim_time(log_ns), 'drive', cmd))
     for log_ns, value in data.load_torque:
-        if math.isfinite(value):
-            events.append((sim_time(log_ns), 'load', value))
+        try:
+            events.append((sim_time(log_ns), 'load', checked_load_torque(value)))
+        except ParameterError:
+            rejected['load_torque'] += 1
     events.sort(key=lambda e: e[0])
     segments = []
     cmd, load, t = first_cmd, start_load, float(stamps[0])
@@ -789,7 +791,8 @@ def analyse(data, params, slew_rate=None, override=None, max_frequency=20000.0):
         'joint_states': {'count': int(t.size),
                          'rate_hz': float((t.size - 1) / duration) if duration > 0 else None},
         'vibrometer': _vibrometer_summary(data.vibrometer),
-        'rejected_drive_commands': rejected,
+        'rejected_drive_commands': rejected['drive'],
+        'rejected_load_torques': rejected['load_torque'],
         'average_speed_rad_s': float((theta[-1] - theta[0]) / duration) if duration > 0
         else math.nan,
         'final_angle_rad': float(theta[-1]),
@@ -881,6 +884,10 @@ def text_table(summary):
     if vib:
         lines.append(f"vibrometer {vib['samples']} samples at {vib['sample_rate_hz']:g} Hz, "
                      f"{vib['gaps']} gaps, {vib['duplicates']} duplicates")
+    if summary['rejected_drive_commands'] or summary['rejected_load_torques']:
+        # sim_node ignored them, so the segments leave them out too
+        lines.append(f"left out as sim_node rejects them: {summary['rejected_drive_commands']} "
+                     f"drive commands, {summary['rejected_load_torques']} load torques")
     head = (f"{'span [s]':>15} {'drive':>24} {'load [N·m]':>10} {'cycles':>6} "
             f"{'step [deg]':>11} {'spread':>9} {'model':>11} {'err':>7} {'lost':>6} "
             f"{'speed [rad/s]':>13} regime")
@@ -1113,7 +1120,8 @@ def main(argv=None):
     parser.add_argument('--output', '-o', required=True, help='output folder')
     parser.add_argument('--namespace', help='namespace of the motor, if the bag has several')
     parser.add_argument('--joint', help=f'rotor joint name (default {DEFAULT_JOINT})')
-    parser.add_argument('--params-file', help='ROS params YAML with the model parameters')
+    parser.add_argument('--params-file', help='ROS params YAML with the model parameters '
+                        '(overrides those the bag stores)')
     parser.add_argument('--drive', type=float, nargs='+', metavar='X',
                         help='the drive of the whole run, as on the drive topic: AMPLITUDE '
                         'FREQUENCY DUTY DIRECTION [CYCLES] (when the bag does not record it)')

@@ -31,6 +31,34 @@ DEFAULT_MAX_FREQUENCY = 20000.0
 MAX_LOAD_TORQUE = 1.0
 
 
+def checked_load_torque(value):
+    """
+    Check a load torque against the model's range.
+
+    Parameters
+    ----------
+    value : object
+        The candidate load [N·m], positive opposes forward motion.
+
+    Returns
+    -------
+    float
+        The load [N·m].
+
+    Raises
+    ------
+    ParameterError
+        Naming ``load_torque``, the value and the range [-MAX_LOAD_TORQUE, MAX_LOAD_TORQUE]
+        when it is not a finite number in that range.
+
+    """
+    allowed = f'>= {-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m'
+    value = _real('load_torque', value, allowed)
+    if not (math.isfinite(value) and abs(value) <= MAX_LOAD_TORQUE):
+        raise ParameterError('load_torque', value, allowed)
+    return value
+
+
 def _real(name, value, allowed):
     """
     Convert a setting to a float, or raise ParameterError naming it, its value and ``allowed``.
@@ -244,11 +272,7 @@ class MotorModel:
 
     @load_torque.setter
     def load_torque(self, value):
-        allowed = f'>= {-MAX_LOAD_TORQUE:g} and <= {MAX_LOAD_TORQUE:g} N·m'
-        value = _real('load_torque', value, allowed)
-        if not (math.isfinite(value) and abs(value) <= MAX_LOAD_TORQUE):
-            raise ParameterError('load_torque', value, allowed)
-        self._load = value
+        self._load = checked_load_torque(value)
 
     @property
     def enabled(self):

@@ -26,7 +26,7 @@ import pytest
 from rclpy.node import Node
 from ros_helpers import Graph, overrides
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64, Float64MultiArray
 from test_recording import record_one_second, record_sim_run
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
@@ -282,9 +282,10 @@ def record_commanded_run(context, bag, commands, duration, nodes=None, **params)
     ``nodes`` maps each node's namespace to its own parameters (default: one node, no
     namespace); ``params`` are those of every node.
 
-    ``commands`` are ``(sim time [s], drive data)``: each is published by a probe node once
-    the first node's simulated time has reached it, and the run goes on once the node has
-    taken it. Vibrometers at 10 kHz keep the bags small.
+    ``commands`` are ``(sim time [s], drive data)``, or ``(sim time [s], load torque [N·m])``
+    for the ``load_torque`` topic: each is published by a probe node once the first node's
+    simulated time has reached it, and the run goes on once the node has taken it (accepted
+    or rejected). Vibrometers at 10 kHz keep the bags small.
     """
     graph = Graph(context)
     recorder = BagRecorder(str(bag))
@@ -301,12 +302,22 @@ def record_commanded_run(context, bag, commands, duration, nodes=None, **params)
         node = sims[0]
         if commands:
             probe = graph.add(Node('probe', context=context))
-            pub = probe.create_publisher(Float64MultiArray, 'drive', 10)
-            assert graph.wait_for_subscribers(pub)
-        for k, (when, data) in enumerate(commands, start=1):
+            pubs = {'drive': probe.create_publisher(Float64MultiArray, 'drive', 10),
+                    'load_torque': probe.create_publisher(Float64, 'load_torque', 10)}
+            for pub in pubs.values():
+                assert graph.wait_for_subscribers(pub)
+        taken = {'drive': 0, 'load_torque': 0}
+        for when, data in commands:
+            topic = 'drive' if isinstance(data, (list, tuple)) else 'load_torque'
             assert graph.spin_until(lambda: node.model.time >= when, 60.0)
-            pub.publish(Float64MultiArray(data=[float(x) for x in data]))
-            assert graph.spin_until(lambda: node.counts['drive_accepted'] >= k, 30.0)
+            if topic == 'drive':
+                pubs[topic].publish(Float64MultiArray(data=[float(x) for x in data]))
+            else:
+                pubs[topic].publish(Float64(data=float(data)))
+            taken[topic] += 1
+            assert graph.spin_until(
+                lambda: node.counts[f'{topic}_accepted'] + node.counts[f'{topic}_rejected']
+                >= taken[topic], 30.0)
         assert graph.spin_until(lambda: min(n.model.time for n in sims) >= duration, 60.0)
     finally:
         graph.close()
@@ -381,6 +392,21 @@ def test_a_burst_is_measured_only_while_it_runs(rclpy_context, tmp_path):
     predicted = measure_step(480.0, 250.0).mean_step
     assert seg['mean_step_rad'] == pytest.approx(predicted, rel=0.02)
     assert abs(seg['steps_lost']) < 0.5
+
+
+def test_a_load_torque_that_sim_node_rejects_is_left_out_and_counted(rclpy_context, tmp_path):
+    # 2 N·m is outside the node's [-1, 1] N·m: the node keeps the unloaded run, so must analyze
+    bag = tmp_path / 'badload'
+    record_commanded_run(rclpy_context, bag, [(0.1, 2.0), (0.2, LOAD)], 0.4,
+                         drive__amplitude=480.0, drive__frequency=100.0)
+    status, text, summary = run_analyze(bag, tmp_path / 'out')
+    assert status == 0
+    assert summary['rejected_load_torques'] == 1 and summary['rejected_drive_commands'] == 0
+    assert [s['load_torque_nm'] for s in summary['segments']] == [0.0, LOAD]
+    assert 'left out as sim_node rejects them: 0 drive commands, 1 load torques' in (
+        tmp_path / 'out' / 'summary.txt').read_text(encoding='utf-8')
+    loaded = measure_step(480.0, 100.0, load_torque=LOAD).mean_step
+    assert summary['segments'][1]['mean_step_rad'] == pytest.approx(loaded, rel=0.02)
 
 
 def moving_bag(path, n=200):
