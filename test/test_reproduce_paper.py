@@ -121,6 +121,27 @@ def test_results_are_physically_consistent(reproduction):
         math.degrees(3.72e-4 * 480 / 342.7), rel=0.01)
 
 
+def test_results_give_every_value_in_si_units_too(reproduction):
+    out, _, _ = reproduction
+    rows = json.loads((out / rp.RESULTS_NAME).read_text(encoding='utf-8'))['rows']
+    assert {r['unit_si'] for r in rows} == {'rad/cycle', 'rad/(cycle V)', 'rad', 'rad/s', 'N·m'}
+    by_case = {(r['figure'], r['case']): r for r in rows}
+    stator = by_case[('Sec. 4.2', '480 V DC hold (100 ms)')]
+    assert stator['unit_si'] == 'rad'
+    # first principles: the quasi-static twist delta V / k_theta of Table 2, in rad
+    assert stator['ours_si'] == pytest.approx(3.72e-4 * 480 / 342.7, rel=0.01)
+    fig11 = by_case[('Fig. 11', '480 Vpp, 200 Hz, duty 0 %, t = 5/f')]
+    assert fig11['paper_simulation_si'] == pytest.approx(math.radians(0.128184), rel=1e-12)
+    for r in rows:
+        for key in ('ours', 'paper_simulation', 'paper_experiment'):
+            if r[key] is None:
+                assert r[f'{key}_si'] is None
+            elif r['unit_si'] in ('rad/s', 'N·m'):
+                assert r[f'{key}_si'] == r[key]
+            else:
+                assert r[f'{key}_si'] == pytest.approx(math.radians(r[key]), rel=1e-12)
+
+
 def test_figures_are_valid_small_pngs(reproduction):
     out, _, _ = reproduction
     pngs = sorted(out.glob('*.png'))
@@ -153,6 +174,20 @@ def test_max_voltage_below_the_cases_exits_2_before_running(tmp_path, capsys):
     err = capsys.readouterr().err
     assert 'max_voltage = 500 V' in err and '>= 640 V' in err
     assert '[1/' not in err
+
+
+def test_friction_that_x36_puts_out_of_range_exits_2_before_running(tmp_path, capsys):
+    # valid as given (simulate runs it), but x36 makes t_static 1.8 N·m, past its 1 N·m
+    strong = tmp_path / 'strong.yaml'
+    strong.write_text('/**:\n  ros__parameters:\n    t_static: 0.05\n    t_coulomb: 0.04\n',
+                      encoding='utf-8')
+    with pytest.raises(SystemExit) as info:
+        rp.main(['--output', str(tmp_path / 'o'), '--params-file', str(strong), '--no-figures'])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert 't_static = 0.05 N·m and t_coulomb = 0.04 N·m become 1.8 and 1.44 N·m' in err
+    assert "'t_static' = 1.8" in err and '<= 1 N·m' in err
+    assert '[1/' not in err and not (tmp_path / 'o').exists()
 
 
 def test_output_that_is_a_file_exits_2(tmp_path, capsys):
