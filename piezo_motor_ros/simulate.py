@@ -168,7 +168,14 @@ def _sample_times(duration, command):
     # also every period start, so that steps per cycle can be read off the output (counted
     # before they are built: a long run at a high frequency has billions)
     if command.frequency > 0 and duration * command.frequency <= n:
-        times = np.union1d(times, np.arange(0.0, duration, 1.0 / command.frequency))
+        starts = np.arange(math.ceil(duration * command.frequency * (1.0 - 1e-12))) \
+            / command.frequency
+        # a period start that falls on a grid point up to rounding replaces it: kept as two
+        # samples 1e-18 s apart they would print as one time twice in the CSV
+        near = np.rint(starts * ((n - 1) / duration)).astype(np.int64)
+        same = np.abs(times[near] - starts) <= 1e-9 * duration / (n - 1)
+        times[near[same]] = starts[same]
+        times = np.union1d(times, starts)
     return times
 
 

@@ -317,10 +317,26 @@ def test_sample_times_of_a_very_long_run_skip_the_period_starts():
     times = _sample_times(1e6, command)
     assert times.size == MAX_OUTPUT_ROWS and times[-1] == 1e6
     short = _sample_times(0.01, command)
-    assert MAX_OUTPUT_ROWS < short.size <= MAX_OUTPUT_ROWS + 200
+    # every period start (k * 50 us) is a point of the 0.5 us grid: none is added twice
+    assert short.size == MAX_OUTPUT_ROWS
     starts = np.arange(200) / 20000.0
     gaps = np.abs(short[np.searchsorted(short, starts - 1e-15)] - starts)
     assert np.all(gaps <= 1e-15)
+
+
+@pytest.mark.parametrize('frequency, cycles', [(200.0, 5), (500.0, 3), (1000.0, 7),
+                                               (3000.0, 11)])
+def test_sample_times_hold_each_period_start_once(frequency, cycles):
+    # 5 cycles at 200 Hz: the grid's 0.015 s and the period start 3/200 differ by 1.7e-18 s
+    command = DriveCommand(480.0, frequency, 0.0, 1, cycles)
+    duration = cycles / frequency
+    times = _sample_times(duration, command)
+    assert times[0] == 0.0 and times[-1] == duration
+    assert np.min(np.diff(times)) > 1e-6 * duration / MAX_OUTPUT_ROWS
+    starts = np.arange(cycles) / frequency
+    assert np.all(np.isin(starts, times))
+    # as the CSV writes them (12 significant digits), no two times are the same
+    assert len({f'{t:.12g}' for t in times}) == times.size
 
 
 def test_runs_as_a_module():
