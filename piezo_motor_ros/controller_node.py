@@ -30,7 +30,10 @@ reads no feedback (the watchdog does not count that time).
 
 Every parameter is validated at start-up as ``ros2 param set`` validates it: a bad value ends
 the node with exit status 1 and ``bad start-up parameters: ...`` naming it, its value and the
-allowed range; a bad ``ros2 param set`` fails with that reason. Besides the ranges, the
+allowed range; a bad ``ros2 param set`` (wrong type included) fails with that reason, also
+logged as a warning. A start-up parameter that neither this node nor ``sim_node`` declares (a
+typo such as ``tolerence``) is named in a warning with the closest valid name, and in the
+status (``ignored_start_up_parameters``); rclpy alone would ignore it. Besides the ranges, the
 amplitudes must not exceed the model's ``max_voltage``, and the step table of the coarse drive
 must say it steps both ways (:func:`piezo_motor_ros.controller.check_drive`). Soft limits set
 during a move that exclude its target stop it (state error). joint_states whose stamps jump
@@ -41,7 +44,8 @@ The status is a DiagnosticStatus because it is the standard key-value status mes
 ``level`` says OK (idle, moving, settling, settled), WARN (stalled) or ERROR (error); the keys
 are ``state``, ``target``, ``position``, ``error``, ``progress`` [rad], ``steps_commanded``,
 ``bursts``, ``dc_level`` [V], ``step_forward``, ``step_backward`` [rad/cycle], ``elapsed``,
-``stamp`` [s], ``tolerance`` [rad]; the same message goes into ``/diagnostics`` so
+``stamp`` [s], ``tolerance`` [rad], ``ignored_start_up_parameters`` (see above); the same
+message goes into ``/diagnostics`` so
 rqt_runtime_monitor and diagnostic aggregators show it without a custom type.
 
 The algorithm is :class:`piezo_motor_ros.controller.StepController`; this node only moves
@@ -56,9 +60,10 @@ import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from piezo_motor_ros import controller as ctl
-from piezo_motor_ros.node_params import CONTROLLER_NODE_FLOATS
+from piezo_motor_ros.node_params import CONTROLLER_NODE_FLOATS, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
+from piezo_motor_ros.ros_parameters import (declare, restore_types, to_declared_types,
+                                            unknown_overrides)
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 import rclpy
@@ -129,7 +134,10 @@ def _check_node_parameter(name, value):
 def _descriptor(name, unit, description, minimum=None, maximum=None, kind=float,
                 read_only=False):
     text = f'{description} [{unit}]' if unit else description
-    d = ParameterDescriptor(name=name, description=text, read_only=read_only)
+    # dynamic typing: the node's own type check names the value and the range, rclpy's would
+    # not (see ros_parameters)
+    d = ParameterDescriptor(name=name, description=text, read_only=read_only,
+                            dynamic_typing=True)
     if kind is int:
         d.type = ParameterType.PARAMETER_INTEGER
         d.integer_range = [IntegerRange(from_value=int(minimum), to_value=int(maximum), step=1)]
@@ -137,7 +145,6 @@ def _descriptor(name, unit, description, minimum=None, maximum=None, kind=float,
         # integers are accepted too (`ros2 param set ... settle_time 1`, YAML `1000`), as
         # sim_node does; the values are validated as numbers with their ranges below
         d.type = ParameterType.PARAMETER_DOUBLE
-        d.dynamic_typing = True
         d.floating_point_range = [FloatingPointRange(from_value=float(minimum),
                                                      to_value=float(maximum), step=0.0)]
     elif kind is bool:
@@ -178,6 +185,11 @@ class ControllerNode(Node):
                 name, spec.unit, f'motor model for the initial step guess: {spec.description}',
                 spec.minimum, spec.maximum, kind, read_only=True))
 
+        # a params file shared with sim_node holds its keys (QoS overrides included: sim_node
+        # names the misspelt ones) besides this node's
+        sim_keys = set(NODE_PARAMETERS) | {n for n in self._parameter_overrides
+                                           if n.startswith('qos_overrides.')}
+        self._ignored = unknown_overrides(self, sim_keys, 'controller_node or sim_node')
         # every start-up value passes the checks a `ros2 param set` passes (ParameterError)
         config = ctl.ControllerConfig(**{n: self.get_parameter(n).value
                                          for n in ctl.CONFIG_SPECS})
@@ -218,7 +230,7 @@ class ControllerNode(Node):
             1.0 / float(self.get_parameter('status_rate').value), self._publish_status,
             clock=self._steady)
         # an int for a float parameter becomes a float first (see ros_parameters)
-        self.add_pre_set_parameters_callback(lambda params: ints_as_doubles(self, params))
+        self.add_pre_set_parameters_callback(lambda params: to_declared_types(self, params))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(
@@ -233,6 +245,11 @@ class ControllerNode(Node):
     def controller(self):
         """Return the :class:`~piezo_motor_ros.controller.StepController` inside."""
         return self._controller
+
+    @property
+    def ignored_parameters(self):
+        """Return the start-up parameter names that were ignored as unknown (sorted)."""
+        return self._ignored
 
     def _table(self, config):
         # ~0.06 s at 1 kHz but 2.6 s at 1 Hz (128 simulated cycles), all of it inside a
@@ -416,6 +433,7 @@ class ControllerNode(Node):
             ('bursts', s.bursts), ('dc_level', s.dc_level), ('step_forward', s.step_forward),
             ('step_backward', s.step_backward), ('elapsed', s.elapsed), ('stamp', s.stamp),
             ('tolerance', c.tolerance),
+            ('ignored_start_up_parameters', ', '.join(self._ignored) or 'none'),
         ]
         d.values = [KeyValue(key=k, value=v if isinstance(v, str) else
                              (str(v) if isinstance(v, int) else f'{v:.12g}'))
@@ -461,6 +479,9 @@ class ControllerNode(Node):
             table = self._table_for(config)
             ctl.check_drive(config, table, self._model.max_voltage)
         except ParameterError as err:
+            restore_types(self, params)
+            self.get_logger().warn(f'rejected parameter change '
+                                   f'{[(p.name, p.value) for p in params]}: {err}')
             return SetParametersResult(successful=False, reason=str(err))
         self._validated_table = table
         return SetParametersResult(successful=True)

@@ -102,7 +102,12 @@ class DriveCommand:
         +1, or -1 to mirror each period in time ((d, -1) equals (1 - d, +1)).
     cycles : int
         Number of periods of the burst, then 0 V, in [0, :data:`MAX_CYCLES`]; 0 = continuous.
-        Ignored for DC.
+        A DC hold (frequency 0, amplitude > 0) has no period: it must be 0 there.
+
+    Notes
+    -----
+    ``duty`` and ``direction`` shape a sawtooth; a DC hold or a stop has none, so there they
+    have no effect (:attr:`ignored_fields` lists them, for a warning).
 
     """
 
@@ -155,7 +160,32 @@ class DriveCommand:
         cycles = _number('cycles', self.cycles, cyc_allowed)
         if not 0.0 <= cycles <= MAX_CYCLES or cycles != int(cycles):
             raise DriveError('cycles', self.cycles, cyc_allowed)
+        if frequency == 0.0 and amplitude > 0.0 and cycles != 0.0:
+            # a burst of N periods of a DC level cannot be done; holding it for ever instead
+            # would do something else than asked (a stop, amplitude 0, is never refused)
+            raise DriveError('cycles', self.cycles, '0 for a DC hold (frequency 0)',
+                             f"drive 'cycles' = {format_value(self.cycles)} with frequency 0: "
+                             'a DC hold has no period to count, so it must be 0 (a burst '
+                             'needs a frequency > 0)')
         return DriveCommand(amplitude, frequency, duty, int(direction), int(cycles))
+
+    @property
+    def ignored_fields(self):
+        """
+        Fields set to something other than their default that have no effect here.
+
+        Returns
+        -------
+        tuple of (str, object)
+            For a DC hold or a stop at frequency 0: ``duty`` if not 0, ``direction`` if not
+            +1 and ``cycles`` if not 0 (a stop's); empty for a sawtooth.
+
+        """
+        if self.frequency != 0.0:
+            return ()
+        return tuple((name, value) for name, value, default in (
+            ('duty', self.duty, 0.0), ('direction', self.direction, 1),
+            ('cycles', self.cycles, 0)) if value != default)
 
     @property
     def effective_duty(self):

@@ -27,8 +27,10 @@ publishers alike, per REP 2003 for sensor-style inputs):
   direction(, cycles)]``, the physics core's :class:`~piezo_motor_ros.drive.DriveCommand`:
   amplitude 0 stops (0 V), frequency 0 holds a DC level, else it is >= 1e-3 Hz
   (:data:`~piezo_motor_ros.drive.MIN_FREQUENCY`) and <= ``max_frequency``; direction +1 or -1;
-  cycles 0 runs continuously, at most 2147483647 (the range of ``drive.cycles``). A new command
-  takes effect at the end of the sawtooth period running when it arrives.
+  cycles 0 runs continuously, at most 2147483647 (the range of ``drive.cycles``). A DC hold
+  has no period, so its cycles must be 0; at frequency 0, duty and direction have no effect
+  (accepted with a warning that names them). A new command takes effect at the end of the
+  sawtooth period running when it arrives.
 * ``load_torque`` (``std_msgs/msg/Float64``) [N·m], positive opposes forward motion; in
   [-1, 1] N·m, the range of the ``load_torque`` parameter.
 
@@ -102,8 +104,13 @@ commands from topics apply at the next batch boundary.
 Bad input
 ---------
 A start-up parameter that neither ``sim_node`` nor ``controller_node`` declares (a typo such as
-``publish_rat``) is named in a warning, with the closest valid name, and in diagnostics
-(``ignored_start_up_parameters``); rclpy itself would ignore it in silence.
+``publish_rat``, or a ``qos_overrides.`` name of a topic or policy that has none, such as
+``qos_overrides./vibrometr.publisher.depth``) is named in a warning, with the closest valid
+name, and in diagnostics (``ignored_start_up_parameters``); rclpy itself would ignore it in
+silence. A ``qos_overrides.`` value that rclpy cannot use (a depth below 1, an unknown policy
+value) ends the node at start-up with ``bad start-up parameters: ...`` naming it, its value
+and the allowed values. A parameter change of the wrong type is refused with the node's own
+reason (name, value, range), and the parameter keeps its type in ``ros2 param describe``.
 A malformed drive (wrong length, non-finite, out of range), a load torque that is non-finite or
 outside [-1, 1] N·m, or a rejected parameter set is logged as a warning naming the field, the
 value and the allowed range, counted in diagnostics, and ignored: the drive carries on as it
@@ -117,7 +124,6 @@ physics time, so it recovers from any such state. No non-finite value is ever pu
 """
 
 import argparse
-import difflib
 import math
 import sys
 import time
@@ -129,7 +135,8 @@ from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.model import MotorModel
 from piezo_motor_ros.node_params import CONTROLLER_NODE_KEYS, MAX_PUBLISH_RATE, NODE_PARAMETERS
 from piezo_motor_ros.params import MotorParams, PARAMETER_SPECS, ParameterError
-from piezo_motor_ros.ros_parameters import declare, ints_as_doubles
+from piezo_motor_ros.ros_parameters import (declare, restore_types, to_declared_types,
+                                            unknown_overrides)
 from piezo_motor_ros.vibrometer import encode_chunk, Vibrometer
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
@@ -194,8 +201,9 @@ def _descriptor(name):
     if name in PARAMETER_SPECS:
         spec = PARAMETER_SPECS[name]
         if spec.type is bool:
+            # dynamic typing: the node's type check names value and range (ros_parameters)
             return ParameterDescriptor(name=name, type=ParameterType.PARAMETER_BOOL,
-                                       description=spec.description,
+                                       dynamic_typing=True, description=spec.description,
                                        additional_constraints=spec.allowed())
         return ParameterDescriptor(
             name=name, type=ParameterType.PARAMETER_DOUBLE, dynamic_typing=True,
@@ -205,9 +213,10 @@ def _descriptor(name):
                                                      to_value=spec.maximum)])
     spec = NODE_PARAMETERS[name]
     unit = f' [{spec.unit}]' if spec.unit else ''
+    # dynamic typing: the node's type check names value and range (ros_parameters)
     descriptor = ParameterDescriptor(name=name, description=spec.description + unit,
                                      additional_constraints=spec.allowed(),
-                                     read_only=spec.read_only)
+                                     read_only=spec.read_only, dynamic_typing=True)
     if isinstance(spec.default, str):
         descriptor.type = ParameterType.PARAMETER_STRING
     elif isinstance(spec.default, int):
@@ -220,10 +229,50 @@ def _descriptor(name):
     else:
         # float parameters also take integer values (`ros2 param set ... 1000`)
         descriptor.type = ParameterType.PARAMETER_DOUBLE
-        descriptor.dynamic_typing = True
         descriptor.floating_point_range = [FloatingPointRange(from_value=float(spec.minimum),
                                                               to_value=float(spec.maximum))]
     return descriptor
+
+
+#: Values of the ``qos_overrides.<topic>.publisher.<policy>`` start-up parameters that rclpy
+#: declares for ``joint_states`` and ``vibrometer`` (any letter case, as rclpy reads them).
+QOS_OVERRIDE_CHOICES = {'history': tuple(p.name.lower() for p in HistoryPolicy
+                                         if p.name != 'UNKNOWN'),
+                        'reliability': tuple(p.name.lower() for p in ReliabilityPolicy
+                                             if p.name != 'UNKNOWN')}
+#: Largest keep-last depth of a QoS override (DDS keeps it as a 32-bit int).
+MAX_QOS_DEPTH = 2 ** 31 - 1
+
+
+def _check_qos_overrides(overrides):
+    """
+    Check the start-up values of QoS overrides before rclpy applies them.
+
+    Parameters
+    ----------
+    overrides : dict
+        The node's start-up parameters, name -> :class:`rclpy.parameter.Parameter`.
+
+    Raises
+    ------
+    ParameterError
+        Naming the override, its value and the allowed values. (Names of other topics or
+        policies are not checked here: :func:`ros_parameters.unknown_overrides` names them.)
+
+    """
+    for name, parameter in overrides.items():
+        if not name.startswith('qos_overrides.'):
+            continue
+        policy, value = name.rsplit('.', 1)[-1], parameter.value
+        if policy == 'depth':
+            allowed = f'an integer >= 1 and <= {MAX_QOS_DEPTH}'
+            if isinstance(value, bool) or not isinstance(value, int) or \
+                    not 1 <= value <= MAX_QOS_DEPTH:
+                raise ParameterError(name, value, allowed)
+        elif policy in QOS_OVERRIDE_CHOICES:
+            choices = QOS_OVERRIDE_CHOICES[policy]
+            if not (isinstance(value, str) and value.lower() in choices):
+                raise ParameterError(name, value, 'one of ' + ', '.join(choices))
 
 
 def describe_command(cmd):
@@ -328,7 +377,6 @@ class SimNode(Node):
                        else NODE_PARAMETERS[name].default)
             declare(self, name, default, _descriptor(name))
         values = {name: self.get_parameter(name).value for name in names}
-        self._ignored = self._unknown_overrides()
         cfg = {name: spec.check(values[name]) for name, spec in NODE_PARAMETERS.items()}
         params = MotorParams.from_mapping({k: values[k] for k in PARAMETER_SPECS})
         self._cfg = cfg
@@ -387,6 +435,8 @@ class SimNode(Node):
         self._rtf = 0.0
         self._last_error = ''
 
+        # rclpy would raise a bare RuntimeError or RCLError on a bad value, naming neither
+        _check_qos_overrides(self._parameter_overrides)
         qos_opts = QoSOverridingOptions.with_default_policies()
         self._js_pub = self.create_publisher(JointState, 'joint_states',
                                              _reliable(joint_states_depth(self._batch)),
@@ -401,6 +451,9 @@ class SimNode(Node):
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/enable', self._on_enable)
 
+        # after the publishers: their qos_overrides parameters are declared by now
+        self._ignored = unknown_overrides(self, CONTROLLER_NODE_KEYS,
+                                          'sim_node or controller_node')
         self._js_msg = JointState()
         self._js_msg.name = [self._joint, self._joint + '_stator']
 
@@ -423,26 +476,6 @@ class SimNode(Node):
     def model(self):
         """Return the :class:`~piezo_motor_ros.model.MotorModel` being simulated."""
         return self._model
-
-    def _unknown_overrides(self):
-        """
-        Warn about start-up parameters that no node of this package declares.
-
-        rclpy ignores start-up values of undeclared names without a word, as a node sharing a
-        params file with another must (the controller's keys reach this node too); a name that
-        neither node declares is a typo, and a typo ignored in silence is a lost setting.
-        """
-        # every name declared by now (the schemas', and rclpy's own: use_sim_time,
-        # start_type_description_service, ...) and the controller's
-        known = set(self.list_parameters([], 0).names) | CONTROLLER_NODE_KEYS
-        unknown = tuple(sorted(n for n in self._parameter_overrides
-                               if n not in known and not n.startswith('qos_overrides.')))
-        for name in unknown:
-            close = difflib.get_close_matches(name, sorted(known), n=1)
-            hint = f" (did you mean '{close[0]}'?)" if close else ''
-            self.get_logger().warn(f"start-up parameter '{name}' is not a parameter of "
-                                   f'sim_node or controller_node: ignored{hint}')
-        return unknown
 
     @property
     def ignored_parameters(self):
@@ -685,6 +718,10 @@ class SimNode(Node):
             return
         self._counts['drive_accepted'] += 1
         self._last_command = cmd
+        if cmd.ignored_fields:
+            fields = ', '.join(f'{name} = {value:g}' for name, value in cmd.ignored_fields)
+            self.get_logger().warn(f'drive {data}: {fields} ignored, they have no effect at '
+                                   f'frequency 0; accepted as {describe_command(cmd)}')
 
     def _on_load_torque(self, msg):
         self._catch_up()
@@ -772,7 +809,7 @@ class SimNode(Node):
 
     def _pre_set_parameters(self, parameters):
         # an int for a float parameter becomes a float first (see ros_parameters)
-        parameters = ints_as_doubles(self, parameters)
+        parameters = to_declared_types(self, parameters)
         # runs before rclpy's own descriptor checks, so every rejection is counted and named
         reason, _, _ = self._check_parameters(parameters)
         if reason is not None:
@@ -784,6 +821,7 @@ class SimNode(Node):
     def _on_set_parameters(self, parameters):
         reason, _, _ = self._check_parameters(parameters)
         if reason is not None:
+            restore_types(self, parameters)
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 

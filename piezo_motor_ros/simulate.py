@@ -148,11 +148,15 @@ def _node_options(args):
     return options, load
 
 
-def _window(args, command):
-    if args.cycles and command.frequency == 0:
+def _check_dc_burst(args):
+    # before the drive's own check, so that the message names the options
+    if args.cycles and args.frequency == 0:
         raise UsageError(f'--cycles = {args.cycles}: a burst needs --frequency > 0 '
                          '(a DC hold has no period); for a DC hold leave --cycles out and '
                          'give --duration')
+
+
+def _window(args, command):
     if args.duration is not None:
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise UsageError(f'--duration = {args.duration!r}: must be a finite time > 0 s')
@@ -298,6 +302,7 @@ def main(argv=None):
         # exit 2 before the run, not as a traceback out of it
         model = MotorModel(params, integrator=args.integrator, **options)
         model.load_torque = load
+        _check_dc_burst(args)
         command = model.command(DriveCommand(args.amplitude, args.frequency, args.duty,
                                              args.direction, args.cycles or 0))
         duration = _window(args, command)
@@ -305,6 +310,10 @@ def main(argv=None):
             _check_writable(args.output)
     except (UsageError, ParameterError, DriveError, OSError) as exc:
         parser.exit(2, f'simulate: error: {exc}\n')
+    if command.ignored_fields:
+        fields = ', '.join(f'--{name} {value:g}' for name, value in command.ignored_fields)
+        sys.stderr.write(f'simulate: note: {fields}: no effect at --frequency 0 (a DC hold '
+                         'has no sawtooth to shape or mirror)\n')
     run = experiments.run(command, duration, _sample_times(duration, command), params,
                           args.integrator, load, progress=_Progress(sys.stderr),
                           model_options=options)

@@ -332,6 +332,52 @@ def test_an_int_for_a_float_parameter_keeps_it_a_double_even_when_refused(rclpy_
         node.destroy_node()
 
 
+def test_a_refused_change_of_the_wrong_type_names_it_and_keeps_the_type(rclpy_context):
+    # rclpy's own type check named neither the value nor the range, and with dynamic typing
+    # it retyped the stored descriptor before the node refused the value
+    node = ControllerNode(context=rclpy_context)
+    try:
+        for name, held, value, words in (
+                ('stall_bursts', Parameter.Type.INTEGER, 3.5,
+                 "'stall_bursts' = 3.5 is not a whole number: must be an integer >= 1 and <= "
+                 '100'),
+                ('max_burst_cycles', Parameter.Type.INTEGER, 'lots',
+                 "'max_burst_cycles' = 'lots' has the wrong type str: must be an integer"),
+                ('joint_name', Parameter.Type.STRING, 7,
+                 "'joint_name' = 7: must be a non-empty string"),
+                ('tolerance', Parameter.Type.DOUBLE, 'fine', "'tolerance' = 'fine' has the "
+                 'wrong type str: must be >= 1e-09 and <= 0.1 rad'),
+                ('tolerance', Parameter.Type.DOUBLE, None, "'tolerance' = None")):
+            before = node.get_parameter(name).value
+            result, = node.set_parameters([Parameter(name, value=value)])
+            assert not result.successful and words in result.reason, (name, result.reason)
+            assert node.describe_parameter(name).type == held.value, (name, value)
+            assert node.get_parameter(name).value == before
+        # a whole number for an integer setting is that integer
+        result, = node.set_parameters([Parameter('stall_bursts', value=4.0)])
+        assert result.successful, result.reason
+        assert node.get_parameter('stall_bursts').type_ == Parameter.Type.INTEGER
+        assert node.get_parameter('stall_bursts').value == 4
+        assert node.controller.config.stall_bursts == 4
+    finally:
+        node.destroy_node()
+
+
+def test_start_up_parameters_neither_node_declares_are_named_as_ignored(rclpy_context):
+    # typos, next to sim_node keys (and a QoS override) a shared params file holds for it
+    node = ControllerNode(context=rclpy_context, parameter_overrides=overrides(**{
+        'tolerence': 1e-6, 'coarse_frequncy': 500.0, 'publish_rate': 1000.0,
+        'vibrometer__sample_rate': 1e4, 'qos_overrides./joint_states.publisher.depth': 600,
+        'tolerance': 3e-6}))
+    try:
+        assert node.ignored_parameters == ('coarse_frequncy', 'tolerence')
+        assert node.controller.config.tolerance == 3e-6
+        values = {kv.key: kv.value for kv in node._diagnostic_status().values}
+        assert values['ignored_start_up_parameters'] == 'coarse_frequncy, tolerence'
+    finally:
+        node.destroy_node()
+
+
 def test_parameters_have_ranges_and_are_validated(rig):
     r = rig()
     req = DescribeParameters.Request(names=['tolerance', 'stall_bursts', 'k_theta'])

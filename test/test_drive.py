@@ -342,6 +342,20 @@ def test_validate_normalises():
         Drive().set_command({'amplitude': 1.0})
 
 
+def test_a_dc_hold_has_no_burst_and_no_shape():
+    with pytest.raises(DriveError) as info:
+        DriveCommand(300.0, 0.0, 0.0, -1, 50).validate(640.0, 1e4)
+    assert (info.value.field, info.value.value) == ('cycles', 50)
+    assert "drive 'cycles' = 50 with frequency 0: a DC hold has no period" in str(info.value)
+    hold = DriveCommand(300.0, 0.0, 0.3, -1, 0).validate(640.0, 1e4)
+    assert hold.ignored_fields == (('duty', 0.3), ('direction', -1))
+    # a stop is never refused: what it cannot use is only reported
+    stop = DriveCommand(0.0, 0.0, 0.0, 1, 5).validate(640.0, 1e4)
+    assert stop.ignored_fields == (('cycles', 5),)
+    assert DriveCommand(300.0, 0.0).validate(640.0, 1e4).ignored_fields == ()
+    assert DriveCommand(300.0, 100.0, 0.3, -1, 5).validate(640.0, 1e4).ignored_fields == ()
+
+
 def test_drive_settings_are_validated():
     with pytest.raises(DriveError) as info:
         Drive(slew_rate=0.0)

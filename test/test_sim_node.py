@@ -16,7 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.model import MotorModel
-from piezo_motor_ros.params import load_params, MotorParams, read_ros_parameters
+from piezo_motor_ros.params import load_params, MotorParams, ParameterError, read_ros_parameters
 from piezo_motor_ros.sim_node import MAX_BATCHES_PER_CALLBACK, MAX_PUBLISH_RATE, SimNode
 from piezo_motor_ros.vibrometer import decode_chunks, parse_chunk
 import pytest
@@ -431,6 +431,15 @@ def test_rejection_warnings_and_diagnostics_tell_what_the_drive_does_now(graph):
     command([100.0, 0.0, 0.0, 1.0])
     assert graph.spin_until(lambda: node.model.drive.mode == 'dc', 10.0)
     assert rejection().endswith('; the drive keeps holding 100 V (DC)')
+    # a DC hold has no period: a burst of one is refused, and what it cannot use is said
+    assert rejection([300.0, 0.0, 0.0, -1.0, 50.0]) == (
+        'rejected drive command: cycles = 50.0, allowed: 0 for a DC hold (frequency 0); the '
+        'drive keeps holding 100 V (DC)')
+    command([100.0, 0.0, 0.25, -1.0])
+    assert graph.spin_until(lambda: _warnings(logs, 'drive [100.0, 0.0, 0.25, -1.0]'))
+    assert _warnings(logs, 'drive [100.0')[-1] == (
+        'drive [100.0, 0.0, 0.25, -1.0]: duty = 0.25, direction = -1 ignored, they have no '
+        'effect at frequency 0; accepted as DC hold at 100 V')
     assert graph.call(enable, SetBool.Request(data=False)).success
     assert graph.spin_until(lambda: node.model.drive.mode == 'idle', 10.0)
     assert rejection([480.0, 100.0, 0.0, 1.0], 'drive_rejected_disabled').endswith('; ' + idle)
@@ -528,7 +537,8 @@ def _fuzz_drive(rng):
     if rng.uniform() < 0.5:
         data.append(float(rng.integers(0, 10)))
     if rng.uniform() < 0.5:
-        return data, True
+        # a DC hold has no period to count: a burst of one is refused (a stop is not)
+        return data, not (freq == 0.0 and amp > 0.0 and len(data) == 5 and data[4] != 0.0)
     kind = rng.integers(0, 9)
     if kind == 0:
         return data[:int(rng.choice([0, 1, 2, 3]))] + [], False
@@ -723,16 +733,61 @@ def test_shipped_params_file_is_valid_and_fully_used(graph):
 
 def test_start_up_parameters_no_node_declares_are_named_as_ignored(graph):
     # typos, next to a controller key the shared file may hold for controller_node
+    # and QoS overrides of a topic or a policy that has none, next to one that applies
     node = _sim_node(graph, **{'k_thetaa': 1.0, 'publish_rat': 2.0, 'drive__amplitud': 1.0,
                                'coarse_frequency': 500.0, 'k_theta': 300.0,
-                               'start_type_description_service': True})
-    assert node.ignored_parameters == ('drive.amplitud', 'k_thetaa', 'publish_rat')
+                               'start_type_description_service': True,
+                               'qos_overrides./vibrometr.publisher.depth': 1000,
+                               'qos_overrides./joint_states.publisher.dept': 10,
+                               'qos_overrides./vibrometer.publisher.depth': 1000})
+    typos = ('drive.amplitud', 'k_thetaa', 'publish_rat',
+             'qos_overrides./joint_states.publisher.dept',
+             'qos_overrides./vibrometr.publisher.depth')
+    assert node.ignored_parameters == typos
     assert node.model.params.k_theta == 300.0
+    assert node._vib_pub.qos_profile.depth == 1000
     probe = _probe(graph)
     diagnostics = Recorder(probe, DiagnosticArray, '/diagnostics')
     assert graph.spin_until(lambda: _diagnostics(diagnostics, '/sim_node') is not None, 10.0)
     assert (_diagnostics(diagnostics, '/sim_node')['ignored_start_up_parameters']
-            == 'drive.amplitud, k_thetaa, publish_rat')
+            == ', '.join(typos))
+
+
+@pytest.mark.parametrize('name, value, allowed', [
+    ('qos_overrides./vibrometer.publisher.depth', -5, 'an integer >= 1 and <= 2147483647'),
+    ('qos_overrides./vibrometer.publisher.depth', 'deep', 'an integer >= 1'),
+    ('qos_overrides./joint_states.publisher.reliability', 'bogus',
+     'one of system_default, reliable, best_effort'),
+    ('qos_overrides./joint_states.publisher.history', 7, 'one of system_default, keep_last'),
+])
+def test_a_qos_override_rclpy_cannot_use_is_named_at_start_up(rclpy_context, name, value,
+                                                              allowed):
+    # rclpy alone raises a bare RuntimeError (reliability) or an RCLError naming neither
+    with pytest.raises(ParameterError) as info:
+        SimNode(context=rclpy_context, parameter_overrides=overrides(**{name: value}))
+    assert (info.value.name, info.value.value) == (name, value)
+    assert f'{name!r} = {value!r} is invalid: must be {allowed}' in str(info.value)
+
+
+def test_a_refused_change_of_the_wrong_type_names_it_and_keeps_the_type(graph):
+    # with dynamic typing rclpy retyped the stored descriptor before the node refused the value
+    node = _sim_node(graph, **LIGHT_VIB)
+    for name, held, value, words in (
+            ('publish_rate', Parameter.Type.DOUBLE, 'fast', "'publish_rate' = 'fast' has the "
+             'wrong type str: must be > 0 and <= 10000 Hz'),
+            ('publish_rate', Parameter.Type.DOUBLE, True, 'wrong type bool'),
+            ('publish_rate', Parameter.Type.DOUBLE, None, "'publish_rate'"),
+            ('sigma1_velocity_dependent', Parameter.Type.BOOL, 1,
+             "'sigma1_velocity_dependent' = 1 has the wrong type int: must be a bool")):
+        before = node.get_parameter(name).value
+        result, = node.set_parameters([Parameter(name, value=value)])
+        assert not result.successful and words in result.reason, (name, value, result.reason)
+        assert node.describe_parameter(name).type == held.value, (name, value)
+        assert node.get_parameter(name).type_ == held and node.get_parameter(name).value \
+            == before
+    # and the node still takes a good change
+    result, = node.set_parameters([Parameter('sigma1_velocity_dependent', value=True)])
+    assert result.successful and node.model.params.sigma1_velocity_dependent is True
 
 
 def test_a_use_sim_time_of_the_wrong_type_is_counted_as_rejected(graph):

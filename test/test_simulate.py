@@ -339,6 +339,17 @@ def test_sample_times_hold_each_period_start_once(frequency, cycles):
     assert len({f'{t:.12g}' for t in times}) == times.size
 
 
+def test_a_dc_hold_says_that_duty_and_direction_have_no_effect(capsys):
+    assert main(['--amplitude', '300', '--frequency', '0', '--duty', '0.25', '--direction',
+                 '-1', '--duration', '0.04', '--json']) == 0
+    out, err = capsys.readouterr()
+    assert ('simulate: note: --duty 0.25, --direction -1: no effect at --frequency 0' in err)
+    # the ramp (1e4 V/s) is over after 30 ms: the stator holds delta V / k_theta, forward
+    assert json.loads(out)['stator_peak_rad'] == pytest.approx(3.72e-4 * 300 / 342.7, rel=0.02)
+    main(['--amplitude', '300', '--frequency', '0', '--duration', '0.002', '--json'])
+    assert 'note' not in capsys.readouterr().err
+
+
 def test_runs_as_a_module():
     res = subprocess.run([sys.executable, '-m', 'piezo_motor_ros.simulate', '--amplitude',
                           '480', '--frequency', '200', '--cycles', '1', '--json'],
