@@ -9,7 +9,13 @@ Two ways in:
   directly with :meth:`BagRecorder.write`.
 * the ``record`` executable: a node that subscribes to every topic of a namespace (and
   ``/diagnostics``, ``/clock``) with KEEP_ALL history and the reliability the publishers offer,
-  as ``ros2 bag record`` would, and writes what it receives.
+  as ``ros2 bag record`` would, and writes what it receives. With ``--with-sim-node`` it
+  runs sim_node in the recorder's process and taps it; ``--sim-duration T`` then ends the
+  bag exactly at simulated time T: sim_node advances in whole batches
+  (1 / ``integrator.batch_rate``, 10 ms by default), and what the batch that reaches T
+  simulated after it (joint states, ``/clock``, the end of a vibrometer chunk) is left out
+  (:class:`SimTimeCut`), as stderr says. Exit status 0 after a recording, 1 when the bag
+  cannot be created, 2 on a bad argument (``--ros-args`` values included).
 
 The bags are written by the ``rosbags`` library's rosbag2 writer (format version 9, as Jazzy's
 rosbag2 writes it), with ``metadata.yaml``, CDR-serialised messages (``rclpy.serialization``,
@@ -22,6 +28,8 @@ first ``/clock`` arrives); the samples' own simulated times are in the messages'
 """
 
 import argparse
+import collections
+import dataclasses
 import datetime
 import json
 import math
@@ -341,7 +349,7 @@ class BagRecorder:
 
     # ------------------------------------------------------------------ in-process taps
     def attach(self, node, publishers=True, subscriptions=True, parameters=True, exclude=(),
-               clock=None):
+               clock=None, keep=None):
         """
         Record everything ``node`` publishes (and receives) from now on, in process.
 
@@ -365,6 +373,10 @@ class BagRecorder:
         clock : callable, optional
             Returns the bag timestamp [ns] of each tapped message (default: the node's clock),
             e.g. the ``/clock`` time of the recorder's node for ``record --use-sim-time``.
+        keep : callable, optional
+            ``keep(topic, msg)`` for each message a tapped publisher publishes: returns the
+            message to write (``msg`` or a shortened copy) or None to leave it out of the bag,
+            e.g. :class:`SimTimeCut`. What the node publishes is not changed.
 
         Returns
         -------
@@ -391,7 +403,7 @@ class BagRecorder:
                 with self._lock:
                     self._tapped_publishers.add(topic)
                     self._claimed.add(topic)
-                pub.publish = self._tap_publish(pub.publish, topic, stamp)
+                pub.publish = self._tap_publish(pub.publish, topic, stamp, keep)
         if subscriptions:
             for sub in list(node.subscriptions):
                 topic = sub.topic_name
@@ -406,10 +418,12 @@ class BagRecorder:
                                  node_parameters(node))
         return self
 
-    def _tap_publish(self, publish, topic, stamp):
+    def _tap_publish(self, publish, topic, stamp, keep):
         def tapped(msg):
             publish(msg)
-            self.write(topic, msg, stamp())
+            kept = msg if keep is None else keep(topic, msg)
+            if kept is not None:
+                self.write(topic, kept, stamp())
         return tapped
 
     def _tap_callback(self, callback, topic, msgtype, stamp):
@@ -469,6 +483,100 @@ def node_parameters(node):
     """
     names = node.list_parameters([], 0).names
     return {p.name: _jsonable(p.value) for p in node.get_parameters(names)}
+
+
+class SimTimeCut:
+    """
+    Leave out of a bag what a sim_node simulated after a given simulated time.
+
+    sim_node advances in whole batches (1 / ``integrator.batch_rate``, 10 ms by default; in
+    ``time_mode: wall`` up to "now"), so the batch that reaches the end usually runs past it.
+    Given to :meth:`BagRecorder.attach` as ``keep``, this writes nothing stamped after the end:
+    joint states and ``/clock`` messages after it are left out, and a vibrometer chunk that
+    runs past it is cut after its last sample at or before it. Other messages (diagnostics,
+    whose stamps are the node's clock, not simulated time) are kept.
+
+    Parameters
+    ----------
+    sim : piezo_motor_ros.sim_node.SimNode
+        The node (not spun yet, or spun from the start with this cut in place).
+    end : float
+        Simulated time [s] of the last thing to keep, > 0.
+
+    Attributes
+    ----------
+    left_out : collections.Counter
+        Messages left out, by topic.
+    shortened : collections.Counter
+        Vibrometer chunks cut short, by topic.
+
+    """
+
+    def __init__(self, sim, end):
+        self._sim = sim
+        self.end = float(end)
+        self._vibrometer = sim.resolve_topic_name('vibrometer')
+        self.left_out = collections.Counter()
+        self.shortened = collections.Counter()
+
+    def end_ns(self):
+        """Return the stamp [ns] of simulated time ``end``, as sim_node stamps its samples."""
+        # sim_node's own model-time -> stamp mapping: 0 in time_mode sim, the wall time of
+        # its first batch in time_mode wall (known only once it ran), one rounding like its
+        # stamps, so that a sample at exactly `end` is kept
+        return self._sim.stamp_ns(self.end)
+
+    def __call__(self, topic, msg):
+        """
+        Return ``msg``, a copy cut at the end, or None when all of it is after the end.
+
+        Parameters
+        ----------
+        topic : str
+            Fully qualified topic the node published on.
+        msg : object
+            The message.
+
+        Returns
+        -------
+        object or None
+            What to write.
+
+        """
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        if isinstance(msg, JointState):
+            stamp = msg.header.stamp
+        elif isinstance(msg, Clock):
+            stamp = msg.clock
+        elif topic == self._vibrometer:
+            return self._cut_chunk(topic, msg)
+        else:
+            return msg
+        if stamp.sec * 1_000_000_000 + stamp.nanosec <= self.end_ns():
+            return msg
+        self.left_out[topic] += 1
+        return None
+
+    def _cut_chunk(self, topic, msg):
+        import numpy as np
+        from piezo_motor_ros.vibrometer import encode_chunk, parse_chunk
+
+        chunk = parse_chunk(msg)
+        # sample k is at simulated time k / fs; rounded to ns as the chunk stamps are, and
+        # compared with `end` rounded the same way, a sample stamped at the end is kept
+        index = np.arange(chunk.first_index, chunk.first_index + len(chunk))
+        kept = int(np.count_nonzero(
+            np.rint(index / chunk.sample_rate * 1e9) <= round(self.end * 1e9)))
+        if kept == len(chunk):
+            return msg
+        if kept == 0:
+            self.left_out[topic] += 1
+            return None
+        self.shortened[topic] += 1
+        return encode_chunk(dataclasses.replace(chunk, velocity=chunk.velocity[:kept],
+                                                displacement=chunk.displacement[:kept]))
 
 
 # ---------------------------------------------------------------------- the `record` node
@@ -671,7 +779,9 @@ def main(argv=None):
     Returns
     -------
     int
-        Exit status (1 when the bag cannot be created, 2 on a bad argument).
+        Exit status: 0 after a recording; 1 when the bag cannot be created; 2 on a bad
+        argument (also a bad ``--ros-args`` parameter of ``--with-sim-node``, or a
+        ``--ros-args`` file rcl cannot read), and then no bag is left behind.
 
     """
     argv = sys.argv[1:] if argv is None else list(argv)
@@ -705,7 +815,9 @@ def main(argv=None):
                         'process (settings from --ros-args) and record everything it publishes '
                         'and receives through in-process taps: nothing can be dropped')
     parser.add_argument('--sim-duration', type=float, help='with --with-sim-node: stop when '
-                        'the simulated time reaches this many seconds')
+                        'the simulated time reaches this many seconds; the bag ends exactly '
+                        'there (sim_node runs in whole batches, 1 / integrator.batch_rate: '
+                        'what the last batch simulated past it is left out)')
     args = parser.parse_args(argv)
     for name in ('duration', 'sim_duration'):
         value = getattr(args, name)
@@ -766,7 +878,7 @@ def _spin_record(recorder, args, ros_args, output, stop):
         sys.stderr.write(f'record: error: bad ROS arguments: {error}\n')
         return 2
     executor = SingleThreadedExecutor()
-    sim = rec = None
+    sim = rec = cut = None
     status = 0
 
     def recorder_time():
@@ -785,10 +897,15 @@ def _spin_record(recorder, args, ros_args, output, stop):
             try:
                 sim = SimNode()
             except (ParameterError, ParameterException) as exc:
+                # a bad --ros-args value is a bad argument of this run, as a --ros-args file
+                # rcl cannot read is (exit 2 above); sim_node alone exits 1 for it
                 sys.stderr.write(f'record: error: bad sim_node parameters: {exc}\n')
-                status = 1
+                status = 2
             else:
-                recorder.attach(sim, clock=recorder_time if args.use_sim_time else None)
+                if args.sim_duration is not None:
+                    cut = SimTimeCut(sim, args.sim_duration)
+                recorder.attach(sim, clock=recorder_time if args.use_sim_time else None,
+                                keep=cut)
                 executor.add_node(sim)
                 namespace = namespace or sim.get_namespace()
         if status == 0:
@@ -818,6 +935,13 @@ def _spin_record(recorder, args, ros_args, output, stop):
         # nothing was recorded: leave no empty bag behind to be mistaken for a run
         shutil.rmtree(output, ignore_errors=True)
         return status
+    if cut is not None and (cut.left_out or cut.shortened):
+        sys.stderr.write(
+            f'record: --sim-duration {args.sim_duration:g} s: the last batch ran to '
+            f'{sim.model.time:.6g} s; the bag ends at {args.sim_duration:g} s (left out: '
+            + ', '.join([f'{t} {n}' for t, n in sorted(cut.left_out.items())]
+                        + [f'{t} {n} cut short' for t, n in sorted(cut.shortened.items())])
+            + ')\n')
     counts = recorder.counts
     sys.stderr.write(f'record: wrote {output}: ' + (', '.join(
         f'{t} {n}' for t, n in sorted(counts.items())) or 'no messages') + '\n')

@@ -522,7 +522,22 @@ class SimNode(Node):
             return math.inf
         return 2.0 * self._batch / rate + 0.01
 
-    def _stamp_ns(self, t):
+    def stamp_ns(self, t):
+        """
+        Return the stamp [ns] the node gives a sample at simulated time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Simulated time [s] from the start of the run.
+
+        Returns
+        -------
+        int
+            ``t`` itself in ``time_mode: sim``; in ``time_mode: wall`` ``t`` after the wall
+            time of the first batch (known once a batch ran).
+
+        """
         return self._origin_ns + int(round(t * _NS_PER_S))
 
     def _on_tick(self):
@@ -590,7 +605,7 @@ class SimNode(Node):
             self._lag = max(0.0, (behind - self._model.time) / rate)
 
     def _publish_clock(self):
-        sec, nanosec = divmod(self._stamp_ns(self._model.time), _NS_PER_S)
+        sec, nanosec = divmod(self.stamp_ns(self._model.time), _NS_PER_S)
         msg = ClockMsg()
         msg.clock.sec = sec
         msg.clock.nanosec = nanosec
@@ -924,7 +939,7 @@ class SimNode(Node):
             message='; '.join(problems) if problems else 'running',
             values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
-        stamp = time.time_ns() if not self._sim_mode else self._stamp_ns(self._model.time)
+        stamp = time.time_ns() if not self._sim_mode else self.stamp_ns(self._model.time)
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, _NS_PER_S)
         self._diag_pub.publish(msg)
 

@@ -324,6 +324,50 @@ def test_record_executable_with_sim_node(tmp_path):
     np.testing.assert_array_equal(series.index, np.arange(20_001))
 
 
+def test_record_sim_duration_between_batches_ends_the_bag_there(tmp_path):
+    """0.015 s is 1.5 batches of 10 ms: the bag ends at 0.015 s, not with the batch at 0.02 s."""
+    bag = tmp_path / 'cut'
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.015',
+                        '--ros-args', '-p', 'time_mode:=sim', '-p', 'real_time_factor:=0.0',
+                        '-p', 'drive.amplitude:=480.0', '-p', 'drive.frequency:=100.0'],
+                       tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    msgs = read_with_rosbags(bag)
+    # joint states at 500 Hz up to 0.014 s; those of 0.016 ... 0.020 s are left out
+    assert [stamp_ns(m) for _, m in msgs['/joint_states']] == [k * 2_000_000 for k in range(8)]
+    # /clock after the batches that end at or before 0.015 s: 0 and 0.01 s
+    assert [m.clock.sec * NS + m.clock.nanosec for _, m in msgs['/clock']] == [0, BATCH_NS]
+    # the second batch's chunk is cut after the sample at 0.015 s (index 1500 at 100 kHz)
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2)
+    np.testing.assert_array_equal(series.index, np.arange(1501))
+    assert series.stamp_ns[-1] == 15_000_000
+    # and the user is told
+    assert ('the last batch ran to 0.02 s; the bag ends at 0.015 s (left out: /clock 1, '
+            '/joint_states 3, /vibrometer 1 cut short)') in proc.stderr, proc.stderr
+
+
+def test_record_sim_duration_in_wall_time_ends_the_bag_there(tmp_path):
+    """In time_mode wall a batch ends at "now": nothing stamped after the duration is kept."""
+    bag = tmp_path / 'wallcut'
+    duration_ns = 300_000_000
+    proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.3',
+                        '--ros-args', '-p', 'drive.amplitude:=480.0', '-p',
+                        'drive.frequency:=100.0', '-p', 'vibrometer.sample_rate:=20000.0',
+                        '-p', 'vibrometer.bandwidth:=5000.0'], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    msgs = read_with_rosbags(bag)
+    stamps = [stamp_ns(m) for _, m in msgs['/joint_states']]
+    # simulated time 0 is the stamp of the first sample (the wall time of the first batch)
+    origin = stamps[0]
+    assert stamps == [origin + k * 2_000_000 for k in range(151)]
+    series = decode_chunks(m for _, m in msgs['/vibrometer'])
+    assert series.gaps.shape == (0, 2)
+    # 20 kHz: the sample at 0.3 s is index 6000, the last one kept
+    np.testing.assert_array_equal(series.index, np.arange(6001))
+    assert series.stamp_ns[-1] == origin + duration_ns
+
+
 def test_record_finishes_the_bag_on_sigint(tmp_path):
     """A wall-time run stopped with Ctrl-C leaves a complete, readable bag."""
     import signal
@@ -394,7 +438,8 @@ def test_record_with_bad_sim_node_parameters_leaves_no_bag(tmp_path):
     proc = _run_module(['--output', str(bag), '--with-sim-node', '--sim-duration', '0.1',
                         '--ros-args', '-p', 'sigma0:=-1.0'],
                        tmp_path)
-    assert proc.returncode == 1, proc.stderr
+    # a bad --ros-args value is a bad argument (exit 2), as a --ros-args file rcl cannot read
+    assert proc.returncode == 2, proc.stderr
     assert 'bad sim_node parameters' in proc.stderr and 'sigma0' in proc.stderr
     assert 'writing' not in proc.stderr
     assert not bag.exists()
