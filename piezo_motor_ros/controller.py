@@ -56,19 +56,21 @@ four-fold (so an overload does not drag the rotor far back), and ``stall_bursts`
 row stop the move with state ``stalled``. No-progress bursts do not enter the step fit, and the
 first target after a stall starts again from the model's step (the load may be gone).
 
-Settings that cannot work are refused (:func:`check_drive`): amplitudes above the motor's
-``max_voltage``, and a coarse drive whose model step at ``coarse_amplitude`` is not at least
-1 % of the stator twist ``dc_gain * coarse_amplitude`` the commanded way in both directions.
+Settings that cannot work are refused (:func:`check_drive`): a step table simulated for
+another coarse drive (frequency or duty), amplitudes above the motor's ``max_voltage``, and a
+coarse drive whose model step at ``coarse_amplitude`` is not at least 1 % of the stator twist
+``dc_gain * coarse_amplitude`` the commanded way in both directions.
 """
 
 import collections
 import dataclasses
 import math
+import numbers
 
 import numpy as np
 
 from piezo_motor_ros.drive import DriveCommand
-from piezo_motor_ros.params import default_params, ParameterError
+from piezo_motor_ros.params import default_params, format_value, ParameterError
 
 IDLE = 'idle'
 MOVING = 'moving'
@@ -432,11 +434,13 @@ def check_drive(config, table, max_voltage=None):
     """
     Check that the settings can position with the drive their step table describes.
 
-    The amplitudes must not exceed the motor's largest voltage (the driver refuses such
-    commands), and the table's per-cycle step at ``coarse_amplitude`` must go the commanded way
-    in both directions by at least 1 % of the stator twist ``dc_gain * coarse_amplitude``
-    (a waveform that does not stick-slip, e.g. duty 0.5, or a frequency at which backward
-    bursts go forward, cannot position).
+    The table must have been simulated for the settings' coarse drive (``table.frequency ==
+    coarse_frequency`` and ``table.duty == coarse_duty``: the steps of another drive say
+    nothing about this one), the amplitudes must not exceed the motor's largest voltage (the
+    driver refuses such commands), and the table's per-cycle step at ``coarse_amplitude`` must
+    go the commanded way in both directions by at least 1 % of the stator twist
+    ``dc_gain * coarse_amplitude`` (a waveform that does not stick-slip, e.g. duty 0.5, or a
+    frequency at which backward bursts go forward, cannot position).
 
     Parameters
     ----------
@@ -451,9 +455,24 @@ def check_drive(config, table, max_voltage=None):
     Raises
     ------
     ParameterError
-        Naming the settings, their values and what the table computed.
+        Naming the settings, their values and what the table computed; for a table of
+        another drive, ``coarse_frequency, coarse_duty`` with the settings' and the table's
+        values.
 
     """
+    # First: every later check reads the table's steps, which are only those of this drive if
+    # the table was simulated for it (a table kept from the previous coarse drive is not).
+    if (table.frequency, table.duty) != (config.coarse_frequency, config.coarse_duty):
+        allowed = (f'coarse_frequency = {table.frequency:g} Hz and coarse_duty = '
+                   f'{table.duty:g} (the drive the step table was simulated for)')
+        raise ParameterError(
+            'coarse_frequency, coarse_duty', (config.coarse_frequency, config.coarse_duty),
+            allowed,
+            f'coarse drive coarse_frequency = {config.coarse_frequency:g} Hz, coarse_duty = '
+            f'{config.coarse_duty:g} does not match the step table, simulated for '
+            f'coarse_frequency = {table.frequency:g} Hz, coarse_duty = {table.duty:g}: must '
+            f'be {allowed}, or pass the table of this drive (StepTable.from_model(frequency='
+            f'{config.coarse_frequency:g}, duty={config.coarse_duty:g}))')
     top = float(table.amplitudes[-1]) if max_voltage is None else float(max_voltage)
     # min <= coarse <= max_amplitude already holds: the names of all that are too high
     high = [n for n in ('min_amplitude', 'coarse_amplitude', 'max_amplitude')
@@ -667,7 +686,8 @@ class StepController:
     Raises
     ------
     ParameterError
-        If the table says the settings cannot position (:func:`check_drive`).
+        If the table is not that of the coarse drive of the settings, or says the settings
+        cannot position (:func:`check_drive`).
 
     """
 
@@ -719,7 +739,9 @@ class StepController:
         config : ControllerConfig
             The settings.
         table : StepTable, optional
-            New model-based guess (e.g. for a new coarse drive); it forgets the learned steps.
+            New model-based guess; it forgets the learned steps. Required when
+            ``coarse_frequency`` or ``coarse_duty`` changes: the table in use belongs to the
+            old coarse drive.
 
         Returns
         -------
@@ -732,12 +754,15 @@ class StepController:
         TypeError
             If ``config`` is not a :class:`ControllerConfig`.
         ParameterError
-            If the step table says the settings cannot position (:func:`check_drive`); nothing
+            If the step table (the new one, else the one in use) is not that of the new
+            coarse drive, or says the settings cannot position (:func:`check_drive`); nothing
             changes then.
 
         """
         if not isinstance(config, ControllerConfig):
             raise TypeError('config must be a ControllerConfig')
+        # Without a new table the one in use must fit the new settings: check_drive refuses it
+        # when the coarse drive changed (its steps are those of the old drive).
         check_drive(config, self._estimator.table if table is None else table)
         self._config = config
         if table is not None:
@@ -774,7 +799,8 @@ class StepController:
         Raises
         ------
         ParameterError
-            If the table says the settings cannot position (:func:`check_drive`).
+            If the table is not that of the settings' coarse drive, or says the settings
+            cannot position (:func:`check_drive`).
 
         """
         check_drive(self._config, table)
@@ -835,16 +861,27 @@ class StepController:
         Raises
         ------
         TargetError
-            If it is not finite or outside ``[soft_limit_lower, soft_limit_upper]``.
+            If it is not a real number (a bool or a string is refused), not finite or outside
+            ``[soft_limit_lower, soft_limit_upper]``.
 
         """
         c = self._config
         allowed = f'>= {c.soft_limit_lower:g} and <= {c.soft_limit_upper:g} rad (soft limits)'
+        # bool is an int subclass: True for a target is a mistake, not a move to 1 rad; and a
+        # string is not parsed (a typo must not become a move)
+        if isinstance(target, bool) or not isinstance(target, numbers.Real):
+            raise TargetError(target, allowed,
+                              f'target {format_value(target)} has the wrong type '
+                              f'{type(target).__name__}: must be a number {allowed}')
         try:
             value = float(target)
-        except (TypeError, ValueError):
+        except OverflowError:
+            # an int beyond the float range lies outside any soft limit
             raise TargetError(target, allowed,
-                              f'target {target!r} is not a number: must be {allowed}') from None
+                              f'target {format_value(target)} rad is outside the soft limits'
+                              f' [{c.soft_limit_lower:g}, {c.soft_limit_upper:g}] rad '
+                              f'(parameters soft_limit_lower, soft_limit_upper): rejected'
+                              ) from None
         if not math.isfinite(value):
             raise TargetError(value, allowed, f'target {value!r} rad is not finite: must be '
                               f'{allowed}')
@@ -1406,6 +1443,51 @@ class LoopResult:
     fine_position: np.ndarray
 
 
+def _loop_number(name, value, unit, allowed, ok):
+    """
+    Validate one numeric argument of :func:`run_closed_loop`.
+
+    Parameters
+    ----------
+    name : str
+        The argument's name.
+    value : object
+        Its value.
+    unit : str
+        Unit shown after the value in the message (``' s'``, or ``''``).
+    allowed : str
+        Description of the allowed values.
+    ok : callable
+        ``ok(float) -> bool`` for a finite value.
+
+    Returns
+    -------
+    float
+        The value.
+
+    Raises
+    ------
+    ValueError
+        Naming the argument, its value and ``allowed``.
+
+    """
+    # bool is an int subclass: duration=True is a mistake, not 1 s
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f'run_closed_loop {name!r} = {format_value(value)} has the wrong type '
+                         f'{type(value).__name__}: must be a number, {allowed}')
+    try:
+        number = float(value)
+    except OverflowError:
+        number = math.inf  # an int beyond the float range is outside every range here
+    if not math.isfinite(number):
+        raise ValueError(f'run_closed_loop {name!r} = {format_value(value)}{unit} is not '
+                         f'finite: must be {allowed}')
+    if not ok(number):
+        raise ValueError(f'run_closed_loop {name!r} = {format_value(value)}{unit} is out of '
+                         f'range: must be {allowed}')
+    return number
+
+
 def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.0,
                     stop_when=None, oversample=1):
     """
@@ -1421,29 +1503,44 @@ def run_closed_loop(controller, model, duration, sample_period=0.002, latency=0.
     model : MotorModel
         The plant.
     duration : float
-        Simulated time to run [s].
+        Simulated time to run [s], finite and >= 0.
     sample_period : float
-        Joint sample period [s].
+        Joint sample period [s], finite and > 0.
     latency : float
-        Command transport delay [s], >= 0.
+        Command transport delay [s], finite and >= 0.
     stop_when : callable, optional
         ``stop_when(controller) -> bool``, checked after each sample.
     oversample : int
-        Plant samples recorded per sample period (>= 1) in ``fine_*``; the controller still
-        sees one.
+        Plant samples recorded per sample period (a whole number >= 1) in ``fine_*``; the
+        controller still sees one.
 
     Returns
     -------
     LoopResult
         The samples.
 
+    Raises
+    ------
+    ValueError
+        Naming the argument, its value and the allowed range, before anything runs (a bool
+        or a string is refused too).
+
     """
-    if not (math.isfinite(latency) and latency >= 0.0):
-        raise ValueError(f'latency = {latency!r} s must be finite and >= 0')
-    if int(oversample) != oversample or oversample < 1:
-        raise ValueError(f'oversample = {oversample!r} must be an integer >= 1')
+    duration = _loop_number('duration', duration, ' s', 'finite and >= 0 s',
+                            lambda v: v >= 0.0)
+    sample_period = _loop_number('sample_period', sample_period, ' s', 'finite and > 0 s',
+                                 lambda v: v > 0.0)
+    latency = _loop_number('latency', latency, ' s', 'finite and >= 0 s', lambda v: v >= 0.0)
+    oversample = int(_loop_number('oversample', oversample, '', 'a whole number >= 1',
+                                  lambda v: v >= 1.0 and v == int(v)))
+    count = duration / sample_period
+    if not math.isfinite(count):
+        # both finite, but a period tiny against the duration overflows the sample count
+        raise ValueError(f"run_closed_loop 'duration' = {duration!r} s and 'sample_period' = "
+                         f'{sample_period!r} s give {count!r} samples: must give a finite '
+                         f'number of samples (a longer sample_period or a shorter duration)')
     t0 = model.time
-    n = int(math.ceil(duration / sample_period))
+    n = int(math.ceil(count))
     ts, xs, states, commands, fine_t, fine_x = [], [], [], [], [], []
     in_flight = collections.deque()
 

@@ -393,7 +393,7 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
         there is.
     upper : float, optional
         A load that surely stops the motor [N·m], > 0 and <= :data:`model.MAX_LOAD_TORQUE`;
-        default 2 T_s.
+        default 2 T_s, or :data:`model.MAX_LOAD_TORQUE` where that is less.
     model_options : dict, optional
         As for :func:`run`.
 
@@ -430,7 +430,9 @@ def find_stall_torque(amplitude, frequency, duty=0.0, params=None, cycles=8, ski
     samples = []
     unloaded = step(0.0)
     samples.append((0.0, unloaded))
-    lo, hi = 0.0, 2.0 * params.t_static if upper is None else upper
+    # 2 T_s stops any motor whose drive the friction carries; the model takes no larger load
+    # than MAX_LOAD_TORQUE (T_s may be up to 1 N·m)
+    lo, hi = 0.0, min(2.0 * params.t_static, MAX_LOAD_TORQUE) if upper is None else upper
     if unloaded <= 0.0:
         return StallSearch(0.0, (0.0, 0.0), unloaded, samples)
     s_hi = step(hi)

@@ -8,6 +8,7 @@ each batch one call into the backend, returning a :class:`Trajectory` of samples
 
 import dataclasses
 import math
+import numbers
 
 import numpy as np
 
@@ -198,6 +199,8 @@ class MotorModel:
         self._load = 0.0
         self._enabled = True
         self._hint = None
+        # voltage of the last sample time an advance reached (None: nothing simulated yet)
+        self._voltage_end = None
 
     # ---------------------------------------------------------------- properties
     @property
@@ -211,12 +214,13 @@ class MotorModel:
             raise TypeError('params must be a MotorParams')
         if self._integrator == 'fast':
             fast.check_params(params)
-        active = self._drive.active
-        if active is not None and active.amplitude > params.max_voltage:
-            raise ParameterError('max_voltage', params.max_voltage,
-                                 f'>= the active drive amplitude {active.amplitude:g} V')
-        self._params = params
+        # the waiting command too: it will run, so it must fit the new limit as well
+        for label, cmd in (('active', self._drive.active), ('pending', self._drive.pending)):
+            if cmd is not None and cmd.amplitude > params.max_voltage:
+                raise ParameterError('max_voltage', params.max_voltage,
+                                     f'>= the {label} drive amplitude {cmd.amplitude:g} V')
         self._drive.max_voltage = params.max_voltage
+        self._params = params
 
     @property
     def integrator(self):
@@ -281,6 +285,11 @@ class MotorModel:
 
     @enabled.setter
     def enabled(self, on):
+        # bool() of any object is a bool: 'false' would switch the output on
+        if not isinstance(on, (bool, np.bool_)):
+            raise ParameterError('enabled', on, 'True or False',
+                                 f"setting 'enabled' = {on!r} has the wrong type "
+                                 f'{type(on).__name__}: must be True or False')
         on = bool(on)
         if self._enabled and not on:
             self._drive.abort()
@@ -327,6 +336,7 @@ class MotorModel:
         self._state[:] = 0.0
         self._drive.reset(self._time)
         self._hint = None
+        self._voltage_end = None
 
     # ---------------------------------------------------------------- stepping
     def advance(self, t_end, sample_times=None):
@@ -360,10 +370,13 @@ class MotorModel:
 
         """
         t_start = self._time
+        allowed = f'finite and >= the model time {t_start!r} s'
+        if isinstance(t_end, (bool, np.bool_)) or not isinstance(t_end, numbers.Real):
+            raise ValueError(f't_end = {t_end!r} has the wrong type {type(t_end).__name__}: '
+                             f'must be a time [s], {allowed}')
         t_end = float(t_end)
         if not math.isfinite(t_end) or t_end < t_start:
-            raise ValueError(f't_end = {t_end!r} s must be finite and >= the model time '
-                             f'{t_start!r} s')
+            raise ValueError(f't_end = {t_end!r} s must be {allowed}')
         if self._drive.time != t_start:
             raise RuntimeError(f'the drive clock {self._drive.time!r} s is not at the model '
                                f'time {t_start!r} s (the drive was advanced outside the '
@@ -391,6 +404,11 @@ class MotorModel:
         self._state = result.state
         self._time = t_end
         self._hint = hint
+        if segments.shape[0]:
+            # at a jump (a zero-length segment at the end) a sample shows the voltage before
+            # it: so must a later zero-length advance at the same instant
+            timed = segments[segments[:, 1] > segments[:, 0]]
+            self._voltage_end = float(timed[-1, 3] if timed.shape[0] else segments[0, 2])
         stuck = result.stats.get('stuck_ramp_time', math.nan)
         ramp = result.stats.get('ramp_time', math.nan)
         return Trajectory(times, s[:, COL_VOLTAGE], s[:, COL_THETA_P], s[:, COL_OMEGA_P],
@@ -406,10 +424,16 @@ class MotorModel:
                 raise ValueError(f'sample_times must all be the model time {self._time!r} s '
                                  'in an advance of zero length')
             samples = np.empty((times.size, 7))
-            samples[:, COL_VOLTAGE] = self._drive.voltage_at_clock
+            samples[:, COL_VOLTAGE] = (self._drive.voltage_at_clock if self._voltage_end is None
+                                       else self._voltage_end)
             samples[:, 1:6] = self._state
-            samples[:, COL_FRICTION] = self._hint.get('friction_torque', 0.0) \
-                if self._hint else 0.0
+            # the friction each backend's own sample at this instant gives
+            if self._integrator == 'fast':
+                samples[:, COL_FRICTION] = self._hint.get('friction_torque', 0.0) \
+                    if self._hint else 0.0
+            else:
+                samples[:, COL_FRICTION] = reference.friction_of_states(
+                    self._params, self._state[np.newaxis, :])[0]
             return IntegrationResult(self._state.copy(), samples,
                                      {'stuck_ramp_time': 0.0, 'ramp_time': 0.0}), self._hint
         if self._integrator == 'fast':

@@ -75,8 +75,10 @@ import array
 import dataclasses
 import math
 import numbers
+import sys
 
 import numpy as np
+from piezo_motor_ros.params import format_value
 from scipy import signal
 
 FORMAT_VERSION = 1
@@ -138,10 +140,27 @@ def _number(field, value, allowed, ok):
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f'vibrometer {field!r} = {value!r} has the wrong type '
                          f'{type(value).__name__}: must be a number {allowed}')
-    value = float(value)
-    if not (math.isfinite(value) and ok(value)):
-        raise ValueError(f'vibrometer {field!r} = {value!r} is out of range: must be {allowed}')
-    return value
+    try:
+        number = float(value)
+    except OverflowError:
+        # an int beyond the float range: outside every range here (its repr may be huge)
+        raise ValueError(f'vibrometer {field!r} = {format_value(value)} is out of range: '
+                         f'must be {allowed}') from None
+    if not math.isfinite(number):
+        raise ValueError(f'vibrometer {field!r} = {number!r} is not finite: must be {allowed}')
+    if not ok(number):
+        raise ValueError(f'vibrometer {field!r} = {number!r} is out of range: must be '
+                         f'{allowed}')
+    return number
+
+
+def _integer(field, value, allowed):
+    """Return ``value`` as an int; refuse a bool, a float (even a whole one) or a string."""
+    # bool is an int subclass, but True as a time or seed is a mistake, not 1
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f'vibrometer {field!r} = {value!r} has the wrong type '
+                         f'{type(value).__name__}: must be {allowed}')
+    return int(value)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -204,7 +223,9 @@ class Vibrometer:
     theta0 : float
         Rotor angle at t = 0 [rad] (the motor is taken to be at rest before).
     origin_ns : int
-        ROS time of simulated time 0 [ns]; chunk stamps are ``origin_ns + k / fs``.
+        ROS time of simulated time 0 [ns]; chunk stamps are ``origin_ns + k / fs``. An
+        integer (``numbers.Integral``, not a bool): a float would already have lost the
+        nanoseconds at a wall-clock time.
     oversampling : int
         Fine samples of the rotor angle per output sample (M of the module notes), >= 1.
 
@@ -237,7 +258,7 @@ class Vibrometer:
                              'be an integer >= 1')
         self._m = int(oversampling)
         self._fs_fine = self._m * self._fs
-        self.origin_ns = int(origin_ns)
+        self.origin_ns = origin_ns
         self._rng = np.random.default_rng(self._seed)
         self._sos, self._zi_unit = _unit_dc_filter(self._bandwidth, self._fs_fine)
         self._next = 0
@@ -279,6 +300,27 @@ class Vibrometer:
     def noise_density(self, value):
         self._noise_density = _number('noise_density', value, '>= 0 (m/s)/sqrt(Hz)',
                                       lambda v: v >= 0.0)
+
+    @property
+    def origin_ns(self):
+        """
+        Get or set the ROS time of simulated time 0 [ns] (an int; may change while streaming).
+
+        Raises
+        ------
+        ValueError
+            On setting anything but an integer (a bool, a float or a string), naming
+            ``origin_ns``.
+
+        """
+        return self._origin_ns
+
+    @origin_ns.setter
+    def origin_ns(self, value):
+        # A float is refused, not truncated: at a wall-clock time (1.7e18 ns) a float64 is
+        # 256 ns coarse, so int(float) would shift every stamp silently.
+        self._origin_ns = _integer('origin_ns', value,
+                                   'an integer number of nanoseconds (int)')
 
     @property
     def oversampling(self):
@@ -326,7 +368,19 @@ class Vibrometer:
             for them): that sample comes with the next span. Feed the rotor angle at these
             times to :meth:`process`.
 
+        Raises
+        ------
+        ValueError
+            Naming ``t_end``, its value and the range, if it is not a finite number whose
+            fine-sample index ``t_end * oversampling * sample_rate`` is finite (the stream is
+            unchanged).
+
         """
+        # the largest |t_end| whose fine-sample index is a finite float (int() of inf/nan
+        # raised a bare OverflowError/ValueError from inside)
+        limit = sys.float_info.max / self._fs_fine
+        t_end = _number('t_end', t_end, f'>= {-limit:.6g} and <= {limit:.6g} s',
+                        lambda v: math.isfinite(v * self._fs_fine))
         last = int(math.floor(t_end * self._fs_fine))
         # the float estimate can be off by one: decide with the times handed out
         while (last + 1) / self._fs_fine <= t_end:

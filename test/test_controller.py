@@ -21,6 +21,7 @@ import dataclasses
 import math
 import re
 
+import numpy as np
 from piezo_motor_ros import controller as ctl
 from piezo_motor_ros.drive import DriveCommand
 from piezo_motor_ros.experiments import find_stall_torque, measure_step
@@ -448,6 +449,31 @@ def test_target_outside_the_soft_limits_is_rejected_and_the_move_goes_on(table):
     assert abs(model.state[2] - 0.05) <= TOL
 
 
+@pytest.mark.parametrize('bad', [True, False, np.bool_(True), '0.01', None, [0.01]])
+def test_a_target_that_is_not_a_number_is_refused_naming_it(table, bad):
+    # set_target(True) used to start a move to 1 rad; a string was parsed as a number
+    controller = ctl.StepController(CONFIG, table)
+    with pytest.raises(ctl.TargetError) as err:
+        controller.set_target(bad)
+    assert err.value.name == 'target' and err.value.value is bad
+    assert str(err.value) == (f'target {bad!r} has the wrong type {type(bad).__name__}: must '
+                              'be a number >= -6.28319 and <= 6.28319 rad (soft limits)')
+    assert controller.state == ctl.IDLE and math.isnan(controller.target)
+    # a number of any real type is still a target
+    assert controller.check_target(np.float64(0.01)) == 0.01 and controller.check_target(0) == 0.0
+
+
+def test_an_int_target_beyond_the_float_range_is_outside_the_soft_limits(table):
+    # float(10 ** 400) raised a bare OverflowError; the message must not print 401 digits
+    controller = ctl.StepController(CONFIG, table)
+    with pytest.raises(ctl.TargetError) as err:
+        controller.set_target(10 ** 400)
+    text = str(err.value)
+    assert text.startswith('target 1.000000e+400 (an int too large for a float) rad is '
+                           'outside the soft limits [-6.28319, 6.28319] rad')
+    assert err.value.allowed == '>= -6.28319 and <= 6.28319 rad (soft limits)'
+
+
 def test_fault_stops_the_drive_and_reports_error(table):
     controller, model = make(table)
     controller.set_target(0.05)
@@ -683,3 +709,89 @@ def test_amplitudes_above_max_voltage_are_rejected(table):
     assert err.value.name == 'coarse_amplitude, max_amplitude, max_voltage'
     assert 'coarse_amplitude = 480 V, max_amplitude = 640 V' in str(err.value)
     assert 'max_voltage = 400 V' in str(err.value)
+
+
+def test_a_step_table_of_another_coarse_drive_is_refused(table):
+    # The 1 kHz duty-0 table steps well, so the positioning check passed it for any drive:
+    # configure(coarse_duty=0.5) was accepted and the controller then stalled.
+    controller = ctl.StepController(CONFIG, table)
+    for changes in ({'coarse_duty': 0.5}, {'coarse_frequency': 2000.0}):
+        config = dataclasses.replace(CONFIG, **changes)
+        attempts = (lambda: ctl.StepController(config, table),
+                    lambda: controller.configure(config),
+                    lambda: setattr(controller, 'config', config),
+                    lambda: ctl.check_drive(config, table))
+        for attempt in attempts:
+            with pytest.raises(ParameterError) as err:
+                attempt()
+            text = str(err.value)
+            assert err.value.name == 'coarse_frequency, coarse_duty'
+            assert err.value.value == (config.coarse_frequency, config.coarse_duty)
+            assert (f'coarse_frequency = {config.coarse_frequency:g} Hz, coarse_duty = '
+                    f'{config.coarse_duty:g} does not match the step table') in text
+            assert 'simulated for coarse_frequency = 1000 Hz, coarse_duty = 0:' in text
+            assert err.value.allowed in text
+            assert err.value.allowed.startswith('coarse_frequency = 1000 Hz and coarse_duty = 0 ')
+        # nothing changed
+        assert controller.config is CONFIG and controller.estimator.table is table
+    # set_table refuses a table of another drive the same way
+    other = ctl.StepTable.from_model(frequency=2000.0)
+    with pytest.raises(ParameterError, match='coarse_frequency = 1000 Hz, coarse_duty = 0 does '
+                       'not match the step table, simulated for coarse_frequency = 2000 Hz'):
+        controller.set_table(other)
+    assert controller.estimator.table is table
+    # with the table of the new drive (what controller_node passes) the change applies
+    config = dataclasses.replace(CONFIG, coarse_frequency=2000.0)
+    assert controller.configure(config, other) is None
+    assert controller.config is config and controller.estimator.table is other
+    # a change that keeps the coarse drive needs no new table
+    controller.config = dataclasses.replace(config, tolerance=3e-6)
+    assert controller.estimator.table is other
+
+
+@pytest.mark.parametrize('name, value, shown, allowed', [
+    ('duration', math.nan, 'nan s is not finite', 'finite and >= 0 s'),
+    ('duration', math.inf, 'inf s is not finite', 'finite and >= 0 s'),
+    ('duration', -0.01, '-0.01 s is out of range', 'finite and >= 0 s'),
+    ('duration', True, 'True has the wrong type bool', 'finite and >= 0 s'),
+    ('duration', '0.1', "'0.1' has the wrong type str", 'finite and >= 0 s'),
+    ('sample_period', 0.0, '0.0 s is out of range', 'finite and > 0 s'),
+    ('sample_period', -0.002, '-0.002 s is out of range', 'finite and > 0 s'),
+    ('sample_period', math.nan, 'nan s is not finite', 'finite and > 0 s'),
+    ('sample_period', math.inf, 'inf s is not finite', 'finite and > 0 s'),
+    ('sample_period', None, 'None has the wrong type NoneType', 'finite and > 0 s'),
+    ('latency', -1e-3, '-0.001 s is out of range', 'finite and >= 0 s'),
+    ('latency', math.nan, 'nan s is not finite', 'finite and >= 0 s'),
+    ('latency', True, 'True has the wrong type bool', 'finite and >= 0 s'),
+    ('oversample', 0, '0 is out of range', 'a whole number >= 1'),
+    ('oversample', 2.5, '2.5 is out of range', 'a whole number >= 1'),
+    ('oversample', math.nan, 'nan is not finite', 'a whole number >= 1'),
+    ('oversample', True, 'True has the wrong type bool', 'a whole number >= 1'),
+])
+def test_run_closed_loop_refuses_bad_arguments_naming_them(table, name, value, shown,
+                                                           allowed):
+    # sample_period=0 raised ZeroDivisionError, duration=nan "cannot convert float NaN to
+    # integer", and a negative period ran nothing without a word
+    controller, model = make(table)
+    controller.set_target(1e-3)
+    args = {'duration': 0.01, 'sample_period': SAMPLE, 'latency': LATENCY, 'oversample': 1}
+    args[name] = value
+    t = model.time
+    with pytest.raises(ValueError) as err:
+        ctl.run_closed_loop(controller, model, **args)
+    kind = 'a number, ' if 'wrong type' in shown else ''
+    assert str(err.value) == f"run_closed_loop '{name}' = {shown}: must be {kind}{allowed}"
+    # refused before anything ran
+    assert model.time == t and math.isnan(controller.position)
+
+
+def test_run_closed_loop_refuses_a_sample_count_that_overflows(table):
+    controller, model = make(table)
+    with pytest.raises(ValueError) as err:
+        ctl.run_closed_loop(controller, model, 1e300, 1e-10)
+    text = str(err.value)
+    assert "'duration' = 1e+300 s and 'sample_period' = 1e-10 s give inf samples" in text
+    assert 'must give a finite number of samples' in text
+    # the edge values themselves run: no time, and one sample per period
+    assert ctl.run_closed_loop(controller, model, 0, SAMPLE).t.size == 0
+    assert ctl.run_closed_loop(controller, model, SAMPLE, SAMPLE, 0, oversample=2.0).t.size == 1

@@ -12,7 +12,7 @@ import numpy as np
 from piezo_motor_ros import experiments, regime
 from piezo_motor_ros.drive import DriveCommand, DriveError
 from piezo_motor_ros.experiments import ExperimentError
-from piezo_motor_ros.model import MotorModel
+from piezo_motor_ros.model import MAX_LOAD_TORQUE, MotorModel
 import pytest
 
 #: A cheap drive that advances: 2 cycles at 5 kHz are 0.4 ms of simulated time.
@@ -220,3 +220,16 @@ def test_unequal_spacing_is_weighted_by_time():
     assert counts == (1.0, 3.0)
     seconds = regime.stuck_fraction_from_samples(voltage, omega_stator, omega_rotor, 1.0, t)
     assert seconds == (2.0, 3.0)
+
+
+def test_the_default_upper_load_of_a_stall_search_stays_within_the_model_s_loads():
+    # T_s = 0.65 N·m, in its range (<= 1 N·m): 2 T_s would be past the model's largest load
+    s = 2500.0
+    p = MotorModel().params.replace(t_static=2.6e-4 * s, t_coulomb=2.2e-4 * s,
+                                    sigma0=260.0 * s, delta=3.72e-4 * s / 10,
+                                    k_theta=342.7 * s / 10, i_stator=2.5e-9 * s / 10,
+                                    i_rotor=5.3e-9 * s, sigma1=0.01 * s, c_theta=2.3e-5 * s / 10)
+    stall = experiments.find_stall_torque(480.0, 1000.0, params=p, cycles=1, skip=0,
+                                          tolerance=1e-3)
+    assert max(load for load, _ in stall.samples) == MAX_LOAD_TORQUE
+    assert 0.0 < stall.stall_torque < MAX_LOAD_TORQUE

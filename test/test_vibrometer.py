@@ -337,3 +337,52 @@ def test_lowest_bandwidth_reads_rest_and_constant_velocity_exactly():
     vib = Vibrometer(fs, R, 0.0, fs * vibrometer.MIN_RELATIVE_BANDWIDTH, theta0=theta0)
     moving = vib.process(theta0 + omega * vib.sample_times(4.0))  # 40 / bandwidth
     np.testing.assert_allclose(moving.velocity[-100:], R * omega, rtol=1e-8)
+
+
+@pytest.mark.parametrize('t_end, shown', [
+    (math.nan, "'t_end' = nan is not finite: must be"),
+    (math.inf, "'t_end' = inf is not finite: must be"),
+    (-math.inf, "'t_end' = -inf is not finite: must be"),
+    (1e308, "'t_end' = 1e+308 is out of range: must be"),  # its fine-sample index is not finite
+    (10 ** 400,
+     "'t_end' = 1.000000e+400 (an int too large for a float) is out of range: must be"),
+    (True, "'t_end' = True has the wrong type bool: must be a number"),
+    ('1e-3', "'t_end' = '1e-3' has the wrong type str: must be a number"),
+], ids=['nan', 'inf', '-inf', '1e308', 'int1e400', 'bool', 'str'])
+def test_sample_times_refuses_a_bad_end_naming_it_and_the_stream_goes_on(t_end, shown):
+    # nan and inf raised "cannot convert float NaN to integer" / a bare OverflowError
+    vib = Vibrometer(FS, R, 0.0, BW)
+    first = vib.sample_times(1e-3)
+    vib.process(np.zeros(first.size))
+    with pytest.raises(ValueError) as info:
+        vib.sample_times(t_end)
+    limit = 1.7976931348623157e308 / FINE
+    assert str(info.value) == f'vibrometer {shown} >= {-limit:.6g} and <= {limit:.6g} s'
+    assert f'{limit:.6g}' == '2.24712e+302'  # the float range over the 800 kHz fine rate
+    # the stream is unchanged: the next span continues where the last one ended
+    np.testing.assert_array_equal(vib.sample_times(2e-3), np.arange(first.size, 1601) / FINE)
+
+
+@pytest.mark.parametrize('origin_ns', [2.9, 1.734e18, '1734000000123456789', True, None])
+def test_origin_ns_must_be_an_integer_and_is_named(origin_ns):
+    # a float was truncated silently (2.9 -> 2), and 'abc' raised int()'s bare ValueError
+    expected = (f"vibrometer 'origin_ns' = {origin_ns!r} has the wrong type "
+                f'{type(origin_ns).__name__}: must be an integer number of nanoseconds (int)')
+    with pytest.raises(ValueError) as info:
+        Vibrometer(origin_ns=origin_ns)
+    assert str(info.value) == expected
+    # the attribute sim_node sets when it starts in wall time is checked the same way
+    vib = Vibrometer(origin_ns=5)
+    with pytest.raises(ValueError) as info:
+        vib.origin_ns = origin_ns
+    assert str(info.value) == expected
+    assert vib.origin_ns == 5
+
+
+def test_origin_ns_takes_any_integer_type_exactly():
+    origin = 1_734_000_000_123_456_789  # beyond float64's integer precision
+    assert Vibrometer(origin_ns=origin).origin_ns == origin
+    vib = Vibrometer(origin_ns=np.int64(origin))
+    assert vib.origin_ns == origin and type(vib.origin_ns) is int
+    vib.origin_ns = 7
+    assert vib.process(np.zeros(vib.sample_times(0.0).size)).stamp_ns == 7
