@@ -38,6 +38,9 @@
        install when it is missing. -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- test_colcon_layout.py reads package.xml with catkin_pkg (colcon, which the same tests
+       run, comes with ros-dev-tools: README, "ROS route") -->
+  <test_depend>python3-catkin-pkg-modules</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
 

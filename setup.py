@@ -57,6 +57,9 @@ setup(
         ('share/' + PACKAGE_NAME + '/launch', _data_glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools'],
+    # colcon test runs pytest only for a package that declares it here (package.xml's
+    # test_depend is not read for that); without it, unittest finds none of the tests
+    extras_require={'test': ['pytest']},
     zip_safe=False,
     maintainer='piezo_motor_ros maintainers',
     maintainer_email='maintainers@users.noreply.piezomotorros.example',

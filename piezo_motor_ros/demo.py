@@ -243,12 +243,22 @@ def main(args=None):
         demo = nodes[-1]
         while rclpy.ok() and not demo.done:
             executor.spin_once(timeout_sec=0.1)
+        if not demo.done:
+            # rclpy's SIGINT handler shut the context down: the loop ended on rclpy.ok()
+            raise ExternalShutdownException()
         ok = bool(demo.results) and all(r.state == 'settled' for r in demo.results)
         print('demo: done: ' + ('every move settled' if ok else 'not every move settled'))
         status = 0 if ok else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         print('\ndemo: interrupted')
         # the shell's convention for a program stopped by SIGINT
+        status = 130
+    except Exception:
+        # Ctrl-C shuts the context down under a callback or a node's start-up, which then
+        # fails on it (RCLError: the publisher's context is invalid): that is the interruption
+        if rclpy.ok():
+            raise
+        print('\ndemo: interrupted')
         status = 130
     finally:
         for node in nodes:

@@ -18,6 +18,9 @@ PMR_REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 PMR_VENV="${PIEZO_VENV:-${PMR_REPO}/.venv}"
 PMR_VPY="${PMR_VENV}/bin/python"
 PMR_MIN_PY='3.11'
+# requirements.txt pins numpy 1.26.4 (Ubuntu 24.04's, as Jazzy uses it), which has no wheel
+# for 3.13 and later: pip would try to build it from source there
+PMR_MAX_PY='3.12'
 
 pmr_sha() {
     # Hash of the named files' paths and contents; a missing file hashes as missing, so adding
@@ -46,6 +49,8 @@ pmr_check_python() {
         || pmr_die "no '$py' on PATH: install Python >= ${PMR_MIN_PY} (Ubuntu: sudo apt install python3 python3-venv python3-dev build-essential), or set PIEZO_PYTHON"
     "$py" -c "import sys; sys.exit(0 if sys.version_info >= (${PMR_MIN_PY/./, }) else 1)" \
         || pmr_die "$("$py" -c 'import sys; print(sys.executable, sys.version.split()[0])') is too old: this package needs Python >= ${PMR_MIN_PY} (Ubuntu 24.04 ships 3.12); set PIEZO_PYTHON to a newer interpreter"
+    "$py" -c "import sys; sys.exit(0 if sys.version_info[:2] <= (${PMR_MAX_PY/./, }) else 1)" \
+        || pmr_die "$("$py" -c 'import sys; print(sys.executable, sys.version.split()[0])') is too new for the pip route: its pinned numpy 1.26.4 (requirements.txt) has wheels for Python ${PMR_MIN_PY} to ${PMR_MAX_PY} only; set PIEZO_PYTHON to a Python ${PMR_MIN_PY} or ${PMR_MAX_PY} interpreter"
     "$py" -c 'import venv, ensurepip' 2>/dev/null \
         || pmr_die "'$py' cannot make virtual environments (no venv/ensurepip module): on Ubuntu/Debian run: sudo apt install python3-venv"
 }

@@ -12,6 +12,7 @@ import ast
 import configparser
 import os
 from pathlib import Path
+import re
 import subprocess
 import sys
 
@@ -121,6 +122,30 @@ def test_every_imported_package_is_an_exec_depend():
     wanted = (roots & ros_packages) | {THIRD_PARTY_KEYS[r] for r in roots & set(THIRD_PARTY_KEYS)
                                        if THIRD_PARTY_KEYS[r]}
     assert wanted <= exec_keys, f'imported but not exec_depend: {sorted(wanted - exec_keys)}'
+
+
+def test_colcon_test_runs_the_pytest_suite(colcon_install):
+    # README's ROS route tests with `colcon test`: it must run these pytest tests (one here,
+    # as a probe), not fall back to unittest, which finds none and reports success
+    from conftest import _find_colcon
+
+    work = colcon_install.install_base.parent
+    colcon = _find_colcon()
+    probe = 'test_package_xml_is_valid_format_3_ament_python'
+    cmd = [colcon, '--log-base', str(work / 'log_test'), 'test', '--base-paths', str(REPO_ROOT),
+           '--build-base', str(work / 'build'), '--install-base', str(work / 'install'),
+           '--event-handlers', 'console_direct+',
+           '--pytest-args', '-k', probe, '-p', 'no:cacheprovider']
+    proc = subprocess.run(cmd, cwd=work, env=colcon_install.env, stdin=subprocess.DEVNULL,
+                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                          timeout=600, check=False)
+    assert proc.returncode == 0, proc.stdout[-5000:]
+    assert re.search(r'\b1 passed\b', proc.stdout), proc.stdout[-5000:]
+    summary = subprocess.run([colcon, 'test-result', '--test-result-base', str(work / 'build')],
+                             cwd=work, env=colcon_install.env, stdin=subprocess.DEVNULL,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             timeout=120, check=False)
+    assert 'Summary: 1 test, 0 errors, 0 failures' in summary.stdout, summary.stdout
 
 
 def test_colcon_build_leaves_source_tree_clean(colcon_install):

@@ -10,8 +10,10 @@ conftest.py.
 import math
 import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
+import time
 
 import piezo_motor_ros
 from piezo_motor_ros.controller_node import ControllerNode
@@ -102,3 +104,39 @@ def test_a_target_the_controller_rejects_while_running_fails_at_once(rclpy_conte
         assert f'target {r.target!r} rad is outside the soft limits' in r.reason, r.reason
         assert '0.05' in r.reason
         assert r.elapsed < 15.0
+
+
+def _ignore_sigint():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize('delay', [0.0, 1.0])
+@pytest.mark.parametrize('started_by', ['terminal', 'background job'])
+def test_sigint_stops_the_demo_cleanly(delay, started_by):
+    # README: "Ctrl-C stops it cleanly". SIGINT while the motor moves. A background job of a
+    # non-interactive shell (`demo &`, a supervisor) starts with SIGINT ignored, so Python
+    # raises no KeyboardInterrupt: rclpy's own handler shuts the context down under the nodes'
+    # timers, whose next publish failed with an RCLError traceback and exit status 1
+    env = dict(os.environ)
+    root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
+    env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
+    proc = subprocess.Popen([sys.executable, '-u', '-m', 'piezo_motor_ros.demo', '--targets',
+                             '5.0', '--timeout', '60'], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_ignore_sigint if started_by == 'background job' else None)
+    try:
+        started = ''
+        while '-> target' not in started:
+            line = proc.stdout.readline()
+            assert line, 'the demo ended before sending its target'
+            started += line
+        time.sleep(delay)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=PROCESS_TIMEOUT)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, (started + out, err)
+    assert 'demo: interrupted' in out
+    assert 'Traceback' not in err, err
