@@ -852,10 +852,13 @@ def _start_delay(entries, t_start, slew_rate):
 def _vibrometer_summary(vib):
     if vib is None:
         return None
+    # gaps lie between received samples; samples before the first received one (a lost first
+    # chunk, or a recording started mid-run) show only in the first index
     return {'samples': int(vib.index.size), 'sample_rate_hz': vib.sample_rate,
             'radius_m': vib.radius, 'gaps': int(vib.gaps.shape[0]),
             'missing_samples': int(vib.gaps[:, 1].sum()) if vib.gaps.size else 0,
-            'duplicates': int(vib.duplicates)}
+            'duplicates': int(vib.duplicates),
+            'first_index': int(vib.index[0]) if vib.index.size else None}
 
 
 # ---------------------------------------------------------------------- output
@@ -883,7 +886,9 @@ def text_table(summary):
     vib = summary['vibrometer']
     if vib:
         lines.append(f"vibrometer {vib['samples']} samples at {vib['sample_rate_hz']:g} Hz, "
-                     f"{vib['gaps']} gaps, {vib['duplicates']} duplicates")
+                     f"{vib['gaps']} gaps, {vib['duplicates']} duplicates"
+                     + (f"; the stream's first {vib['first_index']} samples are not in the bag"
+                        if vib['first_index'] else ''))
     if summary['rejected_drive_commands'] or summary['rejected_load_torques']:
         # sim_node ignored them, so the segments leave them out too
         lines.append(f"left out as sim_node rejects them: {summary['rejected_drive_commands']} "

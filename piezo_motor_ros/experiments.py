@@ -161,7 +161,7 @@ def _drive_time_scale(command, slew_rate):
 
 
 def run(command, duration, sample_times=None, params=None, integrator='fast', load_torque=0.0,
-        progress=None, model_options=None):
+        progress=None, model_options=None, regime_from=0.0):
     """
     Simulate the motor from rest under one drive command.
 
@@ -184,12 +184,16 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
         Called with the completed fraction (0..1] after each chunk of simulated time.
     model_options : dict, optional
         Extra keyword arguments of :class:`MotorModel` (``slew_rate``, ``max_step`` ...).
+    regime_from : float
+        Simulated time [s], >= 0 and < ``duration``, from which on the regime and the stuck
+        fraction are counted (e.g. after start-up cycles: the first cycle from rest sticks
+        throughout only because the rotor starts at rest).
 
     Returns
     -------
     Run
         The sampled run. With the fast integrator the regime and stuck fraction come from its
-        exact counters. The reference has none: they are estimated from the samples when
+        exact counters over ``[regime_from, duration]``. The reference has none: they are estimated from the samples when
         these resolve the stick phases (:func:`regime.resolves_stick_phases`, at least
         :data:`regime.MIN_SAMPLES_PER_PERIOD` samples per drive period over the whole run),
         else the regime is ``'unknown'`` and the stuck fraction NaN.
@@ -206,6 +210,10 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     duration = _real('duration', duration, 'finite and > 0 [s]')
     if not duration > 0.0:
         raise ExperimentError('duration', duration, 'finite and > 0 [s]')
+    allowed = f'>= 0 and < the duration {duration!r} s'
+    regime_from = _real('regime_from', regime_from, allowed)
+    if not 0.0 <= regime_from < duration:
+        raise ExperimentError('regime_from', regime_from, allowed)
     params = default_params() if params is None else params
     model, applied = _model(command, params, integrator, load_torque, model_options)
     if sample_times is None:
@@ -219,17 +227,22 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     wall = 0.0
     chunk = REFERENCE_CHUNK if integrator == 'reference' else CHUNK
     n_chunks = max(1, int(math.ceil(duration / chunk - 1e-9)))
+    ends = [duration if k == n_chunks - 1 else (k + 1) * chunk for k in range(n_chunks)]
+    if regime_from > 0.0 and regime_from not in ends:
+        # a chunk ends where the regime starts to count: the counters are per advance
+        ends = sorted(ends + [regime_from])
     lo = 0
-    for k in range(n_chunks):
-        t_end = duration if k == n_chunks - 1 else (k + 1) * chunk
+    for t_end in ends:
         hi = int(np.searchsorted(sample_times, t_end, side='right'))
         start = time.perf_counter()
+        counted = model.time >= regime_from
         traj = model.advance(t_end, sample_times[lo:hi])
         wall += time.perf_counter() - start
         lo = hi
         pieces.append(traj)
-        stuck += traj.stuck_ramp_time
-        ramp += traj.ramp_time
+        if counted:
+            stuck += traj.stuck_ramp_time
+            ramp += traj.ramp_time
         for key, value in traj.stats.items():
             if isinstance(value, (int, float)) and key not in ('friction_torque', 'next_step'):
                 totals[key] = totals.get(key, 0.0) + value
@@ -244,10 +257,12 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
         fraction = stuck / ramp if ramp > 0 else math.nan
     else:
         scale = _drive_time_scale(applied, model.drive.slew_rate)
-        if regime_mod.resolves_stick_phases(sample_times, 0.0, duration, scale):
+        t = cat('t')
+        kept = t >= regime_from
+        if regime_mod.resolves_stick_phases(t[kept], regime_from, duration, scale):
             s, r = regime_mod.stuck_fraction_from_samples(
-                cat('voltage'), cat('omega_stator'), cat('omega_rotor'),
-                params.stribeck_velocity, cat('t'))
+                cat('voltage')[kept], cat('omega_stator')[kept], cat('omega_rotor')[kept],
+                params.stribeck_velocity, t[kept])
         else:
             # too sparse (period starts only, say): any fraction would be an artefact of
             # where the samples fall, e.g. 1.0 for measure_step where the truth is 0.63
@@ -273,7 +288,8 @@ class StepMeasurement:
     spread : float
         Standard deviation of ``steps`` [rad].
     regime : str
-        Regime of the run (``'unknown'`` with the reference integrator, see :func:`run`).
+        Regime of the measured cycles, the skipped ones left out (``'unknown'`` with the
+        reference integrator, see :func:`run`).
     run : Run
         The underlying run (period-start samples only).
 
@@ -343,8 +359,10 @@ def measure_step(amplitude, frequency, duty=0.0, direction=1, cycles=10, skip=2,
     _model(command, params, integrator, load_torque, model_options)
     total = cycles + skip
     times = np.arange(total + 1) / frequency
+    # the regime of the measured cycles: the first from rest sticks only because it starts
+    # at rest, and the skipped ones are left out of the step for the same reason
     result = run(command, total / frequency, times, params, integrator, load_torque,
-                 model_options=model_options)
+                 model_options=model_options, regime_from=skip / frequency)
     steps = np.diff(result.theta_rotor)[skip:]
     return StepMeasurement(float(np.mean(steps)), steps, float(np.std(steps)), result.regime,
                            result)

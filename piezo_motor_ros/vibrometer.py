@@ -52,7 +52,8 @@ self-describing: ``layout.data_offset`` leaves room for a header block in front 
 their units. Stamped standard alternatives (``sensor_msgs/PointCloud2``, ``LaserScan``) would
 misuse geometric types. The first-sample time is carried as exact integer seconds and
 nanoseconds (a float64 of seconds would lose sub-microsecond resolution at ROS wall-clock
-times), so sample stamps stay exact; the running sample index makes a lost chunk visible.
+times), so sample stamps stay exact; the running sample index makes a lost chunk visible (one lost
+before the first received chunk shows as a first index above 0).
 
 Layout of one chunk with n samples (see :data:`HEADER_FIELDS`)::
 

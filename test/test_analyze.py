@@ -102,7 +102,7 @@ def test_summary_reports_the_stream_and_the_commands(analysed):
     # first principles for the run's length (1 s, or a few batches more: see record_sim_run)
     assert summary['vibrometer'] == {'samples': round(end * 1e5) + 1,
                                      'sample_rate_hz': 100000.0, 'radius_m': 0.001, 'gaps': 0,
-                                     'missing_samples': 0, 'duplicates': 0}
+                                     'missing_samples': 0, 'duplicates': 0, 'first_index': 0}
     assert summary['joint_states']['count'] == round(end * 500) + 1
     assert summary['joint_states']['rate_hz'] == pytest.approx(500.0)
     assert summary['rejected_drive_commands'] == 1
@@ -230,6 +230,30 @@ def test_a_bag_with_two_runs_of_the_vibrometer_exits_2_naming_it(tmp_path, capsy
         analyze.main([str(bag), '--output', str(tmp_path / 'o')])
     assert info.value.code == 2
     assert 'more than one run' in capsys.readouterr().err
+
+
+def test_samples_of_the_stream_before_the_bag_s_first_are_reported(tmp_path):
+    # gaps lie between received chunks: a lost first chunk showed nowhere in the summary
+    bag = tmp_path / 'late'
+    with BagRecorder(str(bag)) as rec:
+        for k in range(30):
+            js = JointState(name=['piezo_rotor'], position=[1e-4 * k], velocity=[0.0],
+                            effort=[0.0])
+            js.header.stamp.nanosec = 1_000_000 * k
+            rec.write('/joint_states', js, 1 + k)
+        vib = Vibrometer(1e5, 1e-3, 0.0, 2e4)
+        for k in range(3):
+            theta = 1e-3 * vib.sample_times(0.01 * (k + 1)) ** 2
+            chunk = encode_chunk(vib.process(theta))
+            if k:  # the first chunk (samples 0 to 1000, t = 0 to 10 ms) is lost
+                rec.write('/vibrometer', chunk, 100 + k)
+    out = tmp_path / 'o'
+    assert analyze.main([str(bag), '--output', str(out), '--no-plots']) == 0
+    summary = json.loads((out / 'summary.json').read_text(encoding='utf-8'))
+    assert summary['vibrometer']['first_index'] == 1001
+    assert summary['vibrometer']['samples'] == 2000 and summary['vibrometer']['gaps'] == 0
+    assert "the stream's first 1001 samples are not in the bag" in (
+        out / 'summary.txt').read_text(encoding='utf-8')
 
 
 @pytest.mark.parametrize('drive, words', [

@@ -167,14 +167,30 @@ def test_reference_trajectories_do_not_claim_slip_slip():
 
 def test_period_start_samples_give_no_reference_stuck_fraction():
     # measure_step samples once a period: the reference reported 1.0 where the fast
-    # integrator counts 0.63 (480 V, 1 kHz)
+    # integrator counts 0.45 (480 V, 1 kHz, the skipped first cycle left out)
     fast = experiments.measure_step(480.0, 1000.0, cycles=2, skip=1)
     ref = experiments.measure_step(480.0, 1000.0, cycles=2, skip=1, integrator='reference')
-    assert fast.regime == regime.STICK_SLIP
-    assert fast.run.stuck_fraction == pytest.approx(0.633, abs=0.01)
+    assert fast.regime == regime.SLIP_SLIP
+    assert fast.run.stuck_fraction == pytest.approx(0.454, abs=0.01)
     assert ref.regime == regime.UNKNOWN
     assert math.isnan(ref.run.stuck_fraction)
     assert ref.mean_step == pytest.approx(fast.mean_step, rel=1e-3)
+
+
+def test_the_regime_of_a_step_measurement_leaves_the_skipped_cycles_out():
+    # the first cycle from rest sticks throughout only because the rotor starts at rest: at
+    # 480 V, 1 kHz it took the count of 3 cycles to 0.64 ("stick-slip") where every steady
+    # cycle is stuck for 0.45 of its ramps (slip-slip)
+    steady = experiments.measure_step(480.0, 1000.0, cycles=100, skip=2)
+    short = experiments.measure_step(480.0, 1000.0, cycles=10, skip=2)
+    from_rest = experiments.measure_step(480.0, 1000.0, cycles=2, skip=0)
+    assert steady.regime == short.regime == regime.SLIP_SLIP
+    assert short.run.stuck_fraction == pytest.approx(steady.run.stuck_fraction, abs=1e-3)
+    assert steady.run.stuck_fraction == pytest.approx(0.454, abs=0.01)
+    assert from_rest.run.stuck_fraction > 0.7 and from_rest.regime == regime.STICK_SLIP
+    # the counted span is run's regime_from, checked like its other arguments
+    with pytest.raises(ExperimentError, match='regime_from'):
+        experiments.run(DriveCommand(480.0, 1000.0), 2e-3, regime_from=2e-3)
 
 
 def test_dense_reference_samples_estimate_the_stuck_fraction():
