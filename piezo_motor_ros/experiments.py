@@ -193,10 +193,11 @@ def run(command, duration, sample_times=None, params=None, integrator='fast', lo
     -------
     Run
         The sampled run. With the fast integrator the regime and stuck fraction come from its
-        exact counters over ``[regime_from, duration]``. The reference has none: they are estimated from the samples when
-        these resolve the stick phases (:func:`regime.resolves_stick_phases`, at least
-        :data:`regime.MIN_SAMPLES_PER_PERIOD` samples per drive period over the whole run),
-        else the regime is ``'unknown'`` and the stuck fraction NaN.
+        exact counters over ``[regime_from, duration]``. The reference has none: they are
+        estimated from the samples in that span when these resolve the stick phases
+        (:func:`regime.resolves_stick_phases`, at least
+        :data:`regime.MIN_SAMPLES_PER_PERIOD` samples per drive period over the span), else
+        the regime is ``'unknown'`` and the stuck fraction NaN.
 
     Raises
     ------
