@@ -106,10 +106,6 @@ def test_a_target_the_controller_rejects_while_running_fails_at_once(rclpy_conte
         assert r.elapsed < 15.0
 
 
-def _ignore_sigint():
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 @pytest.mark.parametrize('delay', [0.0, 1.0])
 @pytest.mark.parametrize('started_by', ['terminal', 'background job'])
 def test_sigint_stops_the_demo_cleanly(delay, started_by):
@@ -120,10 +116,14 @@ def test_sigint_stops_the_demo_cleanly(delay, started_by):
     env = dict(os.environ)
     root = str(Path(piezo_motor_ros.__file__).resolve().parent.parent)
     env['PYTHONPATH'] = root + os.pathsep + env.get('PYTHONPATH', '')
-    proc = subprocess.Popen([sys.executable, '-u', '-m', 'piezo_motor_ros.demo', '--targets',
-                             '5.0', '--timeout', '60'], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=_ignore_sigint if started_by == 'background job' else None)
+    command = [sys.executable, '-u', '-m', 'piezo_motor_ros.demo', '--targets', '5.0',
+               '--timeout', '60']
+    if started_by == 'background job':
+        # the shell's trap, not a preexec_fn: no Python may run in a fork of this process,
+        # whose rclpy threads the child would not have
+        command = ['bash', '-c', 'trap "" INT; exec "$@"', 'demo', *command]
+    proc = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
     try:
         started = ''
         while '-> target' not in started:

@@ -6,6 +6,8 @@ order, single quotes, builtins, comprehensions, docstrings) and ament_pep257 (th
 convention), called as `colcon test` calls them on a ROS machine, so both routes agree.
 """
 
+import configparser
+import gc
 import logging
 from pathlib import Path
 import warnings
@@ -23,15 +25,28 @@ def _linted_paths():
 @pytest.mark.linter
 @pytest.mark.flake8
 def test_flake8(monkeypatch, tmp_path):
+    import ament_flake8
     from ament_flake8.main import main_with_errors
 
+    # Jazzy's configuration, run in this process: flake8's worker processes are forks of the
+    # test process, which holds rclpy objects of earlier tests (nodes whose constructor
+    # raised); a worker that garbage-collects them segfaults, and the pool refills for ever
+    config = configparser.ConfigParser()
+    config.read(Path(ament_flake8.__file__).parent / 'configuration' / 'ament_flake8.ini')
+    config['flake8']['jobs'] = '1'
+    serial = tmp_path / 'ament_flake8_serial.ini'
+    with open(serial, 'w', encoding='utf-8') as fh:
+        config.write(fh)
+    gc.collect()
     # ament_flake8 walks its working directory for AMENT_IGNORE markers: give it an empty one
     # rather than the repository with its .venv.
-    monkeypatch.chdir(tmp_path)
+    work = tmp_path / 'cwd'
+    work.mkdir()
+    monkeypatch.chdir(work)
     with warnings.catch_warnings():
         # flake8-import-order 0.18 imports the deprecated pkg_resources.
         warnings.simplefilter('ignore', DeprecationWarning)
-        rc, errors = main_with_errors(argv=_linted_paths())
+        rc, errors = main_with_errors(argv=['--config', str(serial), *_linted_paths()])
     assert rc == 0, f'ament_flake8 found {len(errors)} error(s):\n' + '\n'.join(errors)
 
 
