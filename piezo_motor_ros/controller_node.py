@@ -167,6 +167,15 @@ class ControllerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__('controller_node', **kwargs)
+        try:
+            self._set_up()
+        except BaseException:
+            # a refused start-up (bad parameters) must not leave a half-built node holding
+            # its rcl handles until some garbage collection, maybe in a forked process
+            self.destroy_node()
+            raise
+
+    def _set_up(self):
         defaults = ctl.ControllerConfig()
         for name, spec in ctl.CONFIG_SPECS.items():
             declare(self, name, getattr(defaults, name), _descriptor(

@@ -371,6 +371,15 @@ class SimNode(Node):
 
     def __init__(self, node_name='sim_node', **kwargs):
         super().__init__(node_name, **kwargs)
+        try:
+            self._set_up()
+        except BaseException:
+            # a refused start-up (bad parameters) must not leave a half-built node holding
+            # its rcl handles until some garbage collection, maybe in a forked process
+            self.destroy_node()
+            raise
+
+    def _set_up(self):
         names = list(PARAMETER_SPECS) + list(NODE_PARAMETERS)
         for name in names:
             default = (getattr(MotorParams(), name) if name in PARAMETER_SPECS

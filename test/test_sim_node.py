@@ -22,7 +22,7 @@ from piezo_motor_ros.vibrometer import decode_chunks, parse_chunk
 import pytest
 from rcl_interfaces.msg import Log
 from rcl_interfaces.srv import SetParametersAtomically
-from rclpy.exceptions import ParameterException
+from rclpy.exceptions import InvalidHandle, ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from ros_helpers import best_effort_qos, Graph, overrides, Recorder, reliable_qos
@@ -767,6 +767,13 @@ def test_a_qos_override_rclpy_cannot_use_is_named_at_start_up(rclpy_context, nam
         SimNode(context=rclpy_context, parameter_overrides=overrides(**{name: value}))
     assert (info.value.name, info.value.value) == (name, value)
     assert f'{name!r} = {value!r} is invalid: must be {allowed}' in str(info.value)
+    # and the half-built node was destroyed at once, not left to the garbage collector
+    tb = info.tb
+    while not isinstance(tb.tb_frame.f_locals.get('self'), SimNode):
+        tb = tb.tb_next
+    with pytest.raises(InvalidHandle):
+        with tb.tb_frame.f_locals['self'].handle:
+            pass
 
 
 def test_a_refused_change_of_the_wrong_type_names_it_and_keeps_the_type(graph):
