@@ -25,8 +25,8 @@ end of the running sawtooth period), answered when the rotor is at rest with whe
 arrived meanwhile). After a stall the same target is refused (logged at most every 5 s) until
 ``~/stop`` or another target: a streamed goal does not re-arm a stalled move. Changing
 ``coarse_frequency`` or ``coarse_duty`` re-simulates the model-based step guess and forgets
-the learned steps; that takes ~0.06 s at 1 kHz and up to 2.6 s at 1 Hz, during which the node
-reads no feedback (the watchdog does not count that time).
+the learned steps; that takes ~0.1 s at 1 kHz and ~0.4 s at 1 Hz (~0.7 s for the first table
+in a process), during which the node reads no feedback (the watchdog does not count that time).
 
 Every parameter is validated at start-up as ``ros2 param set`` validates it: a bad value ends
 the node with exit status 1 and ``bad start-up parameters: ...`` naming it, its value and the
@@ -261,7 +261,7 @@ class ControllerNode(Node):
         return self._ignored
 
     def _table(self, config):
-        # ~0.06 s at 1 kHz but 2.6 s at 1 Hz (128 simulated cycles), all of it inside a
+        # ~0.1 s at 1 kHz but ~0.4 s at 1 Hz (128 simulated cycles), all of it inside a
         # callback: no feedback is read meanwhile, and that must not look like stale feedback
         start = self._steady.now()
         table = ctl.StepTable.from_model(self._model, config.coarse_frequency,
