@@ -110,8 +110,8 @@ SHORTEST_STEP = 1e-12
 #: stator period, and a step that holds it constant over ~1 µs is biased. The bound only bites
 #: when the friction is strong against this value (0.17 % of the full-scale drive torque
 #: delta * 640 V): at Table 2's friction it costs ~5-10 % more steps, at the paper's 3.6 N
-#: preload (friction x36) it takes the 8 kHz, 100-cycle error from 7.6 % to 0.13 %
-#: (measured, README "Fast integrator").
+#: preload (friction x36) it takes the 8 kHz, 100-cycle error from 2.1 % to 0.08 % (7.6 % to
+#: 0.13 % before ``ring_step`` and the exponential steps; measured, README "Fast integrator").
 DEFAULT_TORQUE_STEP = 4e-4
 #: Largest ``torque_step`` the model and the node accept [N·m]: four times the full-scale
 #: drive torque, so at this value the bound never bites (the scheme without it).

@@ -82,8 +82,8 @@ def test_near_symmetric_duties_of_fig10_step_like_the_reference(duty):
     # a small residue of the micro-slips while stator and rotor ring, which the fast
     # integrator got with the wrong sign before its ring_step bound (README "Fast
     # integrator"). The mean step between period starts 2..12 (as test_validation measures
-    # it) must agree within 5 % (measured: 1.2 %), and the final angle of duty 2 % within the
-    # issue's 0.5 % (measured: -0.27 %).
+    # it) must agree within 5 % (measured: 1.5 % and 1.7 %), and the final angle of duty 2 %
+    # within the issue's 0.5 % (measured: -0.10 %).
     ref, got = fig10_run(duty)
     assert_allclose(np.mean(np.diff(got[1:])), np.mean(np.diff(ref[1:])), rtol=0.05)
     if duty == 0.02:
